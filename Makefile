@@ -1,0 +1,40 @@
+# gibake: `make bake` and `make test` do all set-up on a fresh machine.
+PYTHON ?= python3.11
+VENV := .venv
+PY := $(VENV)/bin/python
+STAMP := $(VENV)/.installed
+SITE = $(shell $(PY) -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
+SAMPLE ?= sample_blends/courtyard.blend
+BAKE_ARGS ?= --lighting ao --method brute --resolution 128 --samples 64
+
+.PHONY: bake test test-all bench setup clean
+
+setup: $(STAMP)
+
+# Reinstalls only when requirements.txt changes. The repository root is made
+# importable as the package `gibake` through a symlink on a .pth path, so the
+# checkout's folder name does not matter.
+$(STAMP): requirements.txt
+	test -x $(PY) || $(PYTHON) -m venv $(VENV)
+	$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt
+	mkdir -p $(VENV)/devpkg
+	ln -sfn "$(CURDIR)" $(VENV)/devpkg/gibake
+	echo "$(CURDIR)/$(VENV)/devpkg" > "$(SITE)/gibake-dev.pth"
+	$(PY) -c "import gibake.core, bpy, embreex, xatlas, OpenImageIO" 
+	touch $(STAMP)
+
+bake: $(STAMP)
+	$(PY) -m gibake bake $(SAMPLE) $(BAKE_ARGS) --out out
+	@echo "images and report.json written to $(CURDIR)/out/"
+
+test: $(STAMP)
+	$(PY) -m pytest -q -m "not slow" tests
+
+test-all: $(STAMP)
+	$(PY) -m pytest -q tests
+
+bench: $(STAMP)
+	$(PY) -m gibake.bench.ao_bench --out bench/results
+
+clean:
+	rm -rf out bench/results

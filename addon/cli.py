@@ -1,0 +1,185 @@
+"""The command line: `python -m gibake bake SCENE.blend ...` and, inside Blender,
+`blender -b SCENE.blend --command gibake bake ...`.
+
+Both parse the same options; the first opens SCENE.blend itself, the second bakes the file
+Blender has loaded.  A user mistake exits 2 with one line on stderr, never a traceback, and
+the input .blend is written only with --save.
+"""
+
+import argparse
+import os
+import sys
+import time
+
+from ..core.bake import (
+    LIGHTING_MODES, METHODS, BakeResult, BakeSettings, bake_steps, build_report, write_lightmaps, write_report,
+)
+from ..core.errors import BakeCancelled, GIBakeError
+from ..core.geometry import build_scene_geometry
+
+EXIT_OK = 0
+EXIT_USAGE = 2
+EXIT_CANCELLED = 130
+
+
+class UsageError(Exception):
+    pass
+
+
+class _Parser(argparse.ArgumentParser):
+    """argparse that raises instead of printing usage and exiting: one line, exit 2."""
+
+    def error(self, message):
+        raise UsageError(message)
+
+
+def build_parser(with_scene: bool) -> argparse.ArgumentParser:
+    prog = "python -m gibake" if with_scene else "blender -b SCENE.blend --command gibake"
+    parser = _Parser(prog=prog, description="Bake lightmaps for the mesh objects of a .blend.")
+    commands = parser.add_subparsers(dest="command", parser_class=_Parser)
+    bake = commands.add_parser("bake", help="bake lightmaps and write images and report.json")
+    if with_scene:
+        bake.add_argument("scene", metavar="SCENE.blend", help="the .blend file to bake")
+    bake.add_argument("--lighting", default="ao", type=str.lower, choices=LIGHTING_MODES,
+                      help="what the lightmap holds (default: ao)")
+    bake.add_argument("--method", default="brute", type=str.lower, choices=METHODS,
+                      help="estimator (default: brute)")
+    bake.add_argument("--objects", nargs="+", metavar="NAME",
+                      help="objects to bake (default: every visible mesh object with faces)")
+    bake.add_argument("--uv-map", metavar="NAME",
+                      help="bake onto this existing UV map (default: 'GIBake' if present, else an xatlas unwrap)")
+    bake.add_argument("--resolution", type=int, default=256, help="texels per side (default: 256)")
+    bake.add_argument("--samples", type=int, default=128, help="hemisphere rays per texel (default: 128)")
+    bake.add_argument("--ao-distance", type=float, default=None,
+                      help="AO ray length (default: the scene's World › Light Settings › Distance, as Cycles)")
+    bake.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
+    bake.add_argument("--threads", type=int, default=0, help="worker threads (default: all cores)")
+    bake.add_argument("--margin", type=int, default=4, help="dilation in texels around UV charts (default: 4)")
+    bake.add_argument("--out", default="out", help="output folder (default: out/)")
+    bake.add_argument("--save", action="store_true",
+                      help="store new xatlas unwraps as UV map 'GIBake' and save the .blend")
+    bake.add_argument("--quiet", action="store_true", help="print only errors")
+    return parser
+
+
+def scene_ao_distance(scene) -> float:
+    """The AO distance a Cycles AO bake of this scene uses: World › Light Settings › Distance."""
+    world = scene.world
+    if world is None:
+        # Cycles without a world: no AO distance limit is set; rays are effectively unbounded.
+        return 1e10
+    return float(world.light_settings.distance)
+
+
+def _say(args, message):
+    if not args.quiet:
+        print(message, flush=True)
+
+
+def bake_loaded_file(args, started_at, load_seconds=0.0) -> int:
+    """Bake the file bpy has loaded, with parsed args.  Returns an exit code."""
+    import bpy
+
+    from .export import export_scene, resolve_targets, store_unwrap
+
+    context = bpy.context
+    scene = context.scene
+    settings = BakeSettings(
+        lighting=args.lighting,
+        method=args.method,
+        resolution=args.resolution,
+        samples=args.samples,
+        ao_distance=scene_ao_distance(scene) if args.ao_distance is None else args.ao_distance,
+        seed=args.seed,
+        threads=args.threads,
+        margin=args.margin,
+    )
+    settings.validate()
+    result = BakeResult()
+    result.timer.seconds["load"] = load_seconds
+    with result.timer.stage("export"):
+        targets = resolve_targets(context, args.objects)
+        instances, exported = export_scene(context, targets, args.uv_map)
+        geometry = build_scene_geometry(instances)
+    target_indices = [t.instance_index for t in exported]
+    last_message = None
+    for fraction, message in bake_steps(geometry, target_indices, settings, result):
+        if message != last_message:
+            _say(args, f"gibake: {fraction * 100:5.1f}%  {message}")
+            last_message = message
+    write_lightmaps(result, args.out)
+    if args.save:
+        for target, lightmap in zip(exported, result.lightmaps):
+            if target.uv_name is None and lightmap.corner_uvs is not None:
+                warning = store_unwrap(target, lightmap.corner_uvs)
+                if warning:
+                    result.log.warning(warning)
+        bpy.ops.wm.save_mainfile()
+    report = build_report(result, settings, time.perf_counter() - started_at)
+    write_report(os.path.join(args.out, "report.json"), report)
+    for warning in result.log.warnings:
+        print(f"gibake: warning: {warning}", file=sys.stderr)
+    out_dir = os.path.abspath(args.out)
+    _say(args, f"gibake: baked {len(result.lightmaps)} object(s), "
+               f"{sum(lm.covered_texels for lm in result.lightmaps)} texels, {result.rays} rays "
+               f"in {report['seconds']:.2f} s")
+    for lightmap in result.lightmaps:
+        _say(args, f"gibake: {lightmap.name} -> {os.path.join(out_dir, lightmap.file)}")
+    _say(args, f"gibake: report -> {os.path.join(out_dir, 'report.json')}")
+    return EXIT_OK
+
+
+def _fail(message) -> int:
+    print(f"gibake: error: {message}", file=sys.stderr)
+    return EXIT_USAGE
+
+
+def run(argv, with_scene: bool) -> int:
+    """Parse and run; every user mistake becomes one line on stderr and exit code 2."""
+    started_at = time.perf_counter()
+    parser = build_parser(with_scene)
+    try:
+        args = parser.parse_args(argv)
+    except UsageError as exc:
+        return _fail(exc)
+    if args.command != "bake":
+        parser.print_help()
+        return EXIT_USAGE
+    try:
+        if with_scene:
+            load_blend(args.scene)
+        return bake_loaded_file(args, started_at, time.perf_counter() - started_at)
+    except BakeCancelled:
+        print("gibake: cancelled", file=sys.stderr)
+        return EXIT_CANCELLED
+    except GIBakeError as exc:
+        return _fail(exc)
+    except OSError as exc:
+        return _fail(f"{exc.strerror or exc}: {exc.filename or ''}".rstrip(": "))
+
+
+def load_blend(path):
+    """Open a .blend with bpy; a missing or unreadable file is a user error."""
+    import bpy
+
+    if not os.path.isfile(path):
+        raise GIBakeError(f"no such file: {path}")
+    with open(path, "rb") as f:
+        magic = f.read(7)
+    # Blender files start with 'BLENDER'; compressed ones with the zstd or gzip magic.
+    if magic != b"BLENDER" and magic[:4] != b"\x28\xb5\x2f\xfd" and magic[:2] != b"\x1f\x8b":
+        raise GIBakeError(f"not a .blend file: {path}")
+    try:
+        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path), load_ui=False)
+    except RuntimeError as exc:
+        raise GIBakeError(f"cannot open {path}: {str(exc).strip().splitlines()[-1]}") from None
+
+
+def main(argv=None) -> int:
+    """`python -m gibake ...`"""
+    return run(sys.argv[1:] if argv is None else argv, with_scene=True)
+
+
+def blender_command(argv) -> int:
+    """Handler for `blender --command gibake ...` (bpy.utils.register_cli_command)."""
+    return run(list(argv), with_scene=False)

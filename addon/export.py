@@ -1,0 +1,215 @@
+"""Scene export: evaluated depsgraph → core.geometry.MeshInstance arrays.
+
+Arrays are read with `foreach_get` into preallocated NumPy buffers (no Python loop over
+vertices).  Modifiers are applied and instances (collection instances, geometry-node
+instances, particles) are expanded with their world transforms, because the depsgraph's
+`object_instances` already lists each with its matrix.
+"""
+
+import numpy as np
+
+from ..core.errors import BakeInputError
+from ..core.geometry import MeshInstance
+
+GIBAKE_UV_NAME = "GIBake"
+# Object types whose evaluated geometry can occlude (converted to a mesh for tracing).
+GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
+
+
+def _mesh_arrays(mesh):
+    """(positions (v, 3) float32, triangles (t, 3) int32, triangle_loops (t, 3) int32,
+    corner_normals (t, 3, 3) float32) of an evaluated mesh."""
+    mesh.calc_loop_triangles()
+    n_verts = len(mesh.vertices)
+    n_tris = len(mesh.loop_triangles)
+    positions = np.empty(n_verts * 3, dtype=np.float32)
+    mesh.vertices.foreach_get("co", positions)
+    triangles = np.empty(n_tris * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("vertices", triangles)
+    loops = np.empty(n_tris * 3, dtype=np.int32)
+    mesh.loop_triangles.foreach_get("loops", loops)
+    loop_normals = np.empty(len(mesh.loops) * 3, dtype=np.float32)
+    mesh.corner_normals.foreach_get("vector", loop_normals)
+    loops = loops.reshape(-1, 3)
+    corner_normals = loop_normals.reshape(-1, 3)[loops]
+    return positions.reshape(-1, 3), triangles.reshape(-1, 3), loops, corner_normals
+
+
+def _loop_uvs(mesh, uv_name):
+    layer = mesh.uv_layers.get(uv_name)
+    if layer is None:
+        return None
+    uvs = np.empty(len(mesh.loops) * 2, dtype=np.float32)
+    layer.uv.foreach_get("vector", uvs)
+    return uvs.reshape(-1, 2)
+
+
+def _matrix(matrix_world):
+    return np.array([list(row) for row in matrix_world], dtype=np.float64)
+
+
+def is_visible(obj, view_layer) -> bool:
+    """Rendered by a bake: in the view layer, not hidden, not disabled for render."""
+    try:
+        return (not obj.hide_render) and obj.visible_get(view_layer=view_layer)
+    except (RuntimeError, TypeError):
+        return not obj.hide_render
+
+
+def object_has_faces(obj) -> bool:
+    return obj.type == "MESH" and len(obj.data.polygons) > 0
+
+
+def resolve_targets(context, names=None):
+    """The original objects to bake, by name; default: every visible mesh with faces.
+
+    Raises BakeInputError naming the object for an unknown name, a non-mesh, a hidden
+    object or one without faces.
+    """
+    import bpy
+
+    view_layer = context.view_layer
+    if names:
+        targets = []
+        for name in names:
+            obj = bpy.data.objects.get(name)
+            if obj is None:
+                raise BakeInputError(f"no object named '{name}' in this file")
+            if obj.type != "MESH":
+                raise BakeInputError(f"object '{name}' is a {obj.type.lower()}, not a mesh")
+            if name not in view_layer.objects or not is_visible(obj, view_layer):
+                raise BakeInputError(f"object '{name}' is hidden or not in the view layer; it cannot be baked")
+            if not object_has_faces(obj):
+                raise BakeInputError(f"object '{name}' has no faces to bake")
+            targets.append(obj)
+        return targets
+    targets = [
+        obj for obj in view_layer.objects
+        if obj.type == "MESH" and is_visible(obj, view_layer) and object_has_faces(obj)
+    ]
+    if not targets:
+        raise BakeInputError("the scene has no visible mesh object with faces to bake")
+    return sorted(targets, key=lambda o: o.name)
+
+
+class ExportedTarget:
+    """Bookkeeping for one target: which instance it is and where its UVs came from.
+
+    triangle_loops: (t, 3) int32 loop index of each triangle corner of the evaluated mesh,
+    for writing an unwrap back as a UV map.
+    """
+
+    def __init__(self, obj, instance_index, uv_name, triangle_loops, loop_count):
+        self.object = obj
+        self.instance_index = instance_index
+        self.uv_name = uv_name  # None: to be unwrapped
+        self.triangle_loops = triangle_loops
+        self.loop_count = loop_count
+
+
+def export_scene(context, targets, uv_map=None):
+    """Every visible geometry instance as a MeshInstance; targets flagged and given UVs.
+
+    targets: original objects from resolve_targets.  uv_map: a UV map every target must
+    have; None picks 'GIBake' where present and leaves the rest to be unwrapped.
+    Returns (instances list[MeshInstance], exported targets list[ExportedTarget]).
+    """
+    depsgraph = context.evaluated_depsgraph_get()
+    view_layer = context.view_layer
+    target_names = {obj.name for obj in targets}
+    found = {}
+    instances = []
+    local_cache = {}
+    for inst in depsgraph.object_instances:
+        obj = inst.object
+        if obj.type not in GEOMETRY_TYPES:
+            continue
+        original = obj.original
+        if inst.is_instance:
+            owner = inst.parent.original if inst.parent is not None else original
+            if owner.hide_render:
+                continue
+        elif not is_visible(original, view_layer):
+            continue
+        is_target = (not inst.is_instance) and original.name in target_names
+        key = (obj.name, obj.data.name if obj.data is not None else "")
+        cached = None if is_target else local_cache.get(key)
+        if cached is None:
+            if obj.type == "MESH":
+                mesh, temporary = obj.data, False
+            else:
+                mesh, temporary = obj.to_mesh(), True
+            if mesh is None:
+                continue
+            positions, triangles, loops, corner_normals = _mesh_arrays(mesh)
+            corner_uvs = None
+            uv_name = None
+            if is_target:
+                if uv_map:
+                    loop_uvs = _loop_uvs(mesh, uv_map)
+                    if loop_uvs is None:
+                        available = ", ".join(f"'{n}'" for n in mesh.uv_layers.keys()) or "none"
+                        raise BakeInputError(
+                            f"object '{original.name}' has no UV map '{uv_map}' (it has: {available})"
+                        )
+                    uv_name = uv_map
+                else:
+                    loop_uvs = _loop_uvs(mesh, GIBAKE_UV_NAME)
+                    uv_name = GIBAKE_UV_NAME if loop_uvs is not None else None
+                if loop_uvs is not None:
+                    corner_uvs = loop_uvs[loops]
+                loop_count = len(mesh.loops)
+            if temporary:
+                obj.to_mesh_clear()
+            cached = (positions, triangles, corner_normals)
+            if not is_target:
+                local_cache[key] = cached
+        positions, triangles, corner_normals = cached
+        if len(triangles) == 0:
+            continue
+        index = len(instances)
+        instances.append(MeshInstance(
+            name=original.name,
+            local_positions=positions,
+            triangles=triangles,
+            corner_normals=corner_normals,
+            matrix_world=_matrix(inst.matrix_world),
+            corner_uvs=corner_uvs if is_target else None,
+            is_target=is_target,
+        ))
+        if is_target:
+            found[original.name] = ExportedTarget(original, index, uv_name, loops, loop_count)
+    missing = [obj.name for obj in targets if obj.name not in found]
+    if missing:
+        raise BakeInputError(f"object '{missing[0]}' has no evaluated faces to bake (modifiers removed them?)")
+    return instances, [found[obj.name] for obj in targets]
+
+
+def store_unwrap(target: ExportedTarget, corner_uvs):
+    """Write an unwrap into the original mesh as the 'GIBake' UV map.
+
+    Only possible when the modifiers keep the loop count; returns a warning string, or None.
+    corner_uvs: (t, 3, 2) float32 per evaluated triangle corner.
+    """
+    mesh = target.object.data
+    if len(mesh.loops) != target.loop_count:
+        return (f"object '{target.object.name}': modifiers change its topology, so the unwrap "
+                f"cannot be stored as UV map '{GIBAKE_UV_NAME}' (the cached unwrap is reused instead)")
+    loop_uvs = np.zeros((target.loop_count, 2), dtype=np.float32)
+    flat_loops = target.triangle_loops.reshape(-1)
+    flat_uvs = np.asarray(corner_uvs, dtype=np.float32).reshape(-1, 2)
+    loop_uvs[flat_loops] = flat_uvs
+    conflicts = int(np.count_nonzero(np.any(np.abs(loop_uvs[flat_loops] - flat_uvs) > 1e-6, axis=1)))
+    layer = mesh.uv_layers.get(GIBAKE_UV_NAME)
+    if layer is None:
+        # A new layer would become the active one; keep the user's active UV map.
+        active = mesh.uv_layers.active_index if len(mesh.uv_layers) else None
+        layer = mesh.uv_layers.new(name=GIBAKE_UV_NAME)
+        if active is not None:
+            mesh.uv_layers.active_index = active
+    layer.uv.foreach_set("vector", loop_uvs.reshape(-1))
+    mesh.update()
+    if conflicts:
+        return (f"object '{target.object.name}': {conflicts} triangle corners of split polygons got "
+                f"different UVs; the stored UV map '{GIBAKE_UV_NAME}' approximates them")
+    return None

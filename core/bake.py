@@ -1,0 +1,275 @@
+"""The bake pipeline as steps: geometry → unwrap → texels → trace → post → images.
+
+`bake_steps` is a generator yielding (fraction, message) so a caller can show progress and
+stop between steps (the Blender operator drives it from a modal timer, the CLI just drains
+it).  Nothing here touches Blender; files are written by the caller through `write_outputs`
+or by the caller's own image code.
+"""
+
+import json
+import os
+import re
+import time
+from contextlib import contextmanager
+from dataclasses import asdict, dataclass, field
+
+import numpy as np
+
+from . import memory
+from .ao import ao_brute_force
+from .contact import overlapping_instances
+from .dilate import dilate
+from .errors import BakeCancelled, BakeInputError
+from .images import write_image
+from .log import BakeLog
+from .texels import rasterize_texels, texel_surface
+from .tracer import Tracer, default_thread_count
+from .unwrap import unwrap_xatlas
+
+LIGHTING_MODES = ("ao",)
+METHODS = ("brute",)
+STAGES = ("load", "export", "unwrap", "texels", "trace", "post", "write")
+
+
+@dataclass
+class BakeSettings:
+    lighting: str = "ao"
+    method: str = "brute"
+    resolution: int = 256
+    samples: int = 128
+    ao_distance: float = 10.0
+    seed: int = 0
+    threads: int = 0  # 0: all cores
+    margin: int = 4
+
+    def validate(self):
+        if self.lighting not in LIGHTING_MODES:
+            raise BakeInputError(f"lighting '{self.lighting}' is not available (choose from {', '.join(LIGHTING_MODES)})")
+        if self.method not in METHODS:
+            raise BakeInputError(f"method '{self.method}' is not available (choose from {', '.join(METHODS)})")
+        if int(self.resolution) < 1:
+            raise BakeInputError(f"resolution must be at least 1 texel (got {self.resolution})")
+        if int(self.resolution) > memory.MAX_RESOLUTION:
+            raise BakeInputError(
+                f"resolution {self.resolution} is above the maximum of {memory.MAX_RESOLUTION} texels per side"
+            )
+        if int(self.samples) < 1:
+            raise BakeInputError(f"samples must be at least 1 (got {self.samples})")
+        if not np.isfinite(self.ao_distance) or self.ao_distance < 0:
+            raise BakeInputError(f"AO distance must be a finite number ≥ 0 (got {self.ao_distance})")
+        if int(self.margin) < 0:
+            raise BakeInputError(f"margin must be ≥ 0 (got {self.margin})")
+        if int(self.threads) < 0:
+            raise BakeInputError(f"threads must be ≥ 0 (got {self.threads})")
+
+    @property
+    def thread_count(self) -> int:
+        return int(self.threads) or default_thread_count()
+
+
+class StageTimer:
+    """Wall seconds per named stage, accumulated."""
+
+    def __init__(self):
+        self.seconds = {name: 0.0 for name in STAGES}
+
+    @contextmanager
+    def stage(self, name):
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] = self.seconds.get(name, 0.0) + time.perf_counter() - start
+
+
+@dataclass
+class TargetLightmap:
+    """The result for one target object.
+
+    pixels: (resolution, resolution, 4) float32, row 0 = v = 0; RGB = value, A = coverage.
+    """
+
+    name: str
+    instance_index: int
+    resolution: int
+    covered_texels: int
+    pixels: np.ndarray = None
+    corner_uvs: np.ndarray = None
+    unwrapped: bool = False
+    file: str = ""
+
+
+@dataclass
+class BakeResult:
+    lightmaps: list = field(default_factory=list)
+    rays: int = 0
+    timer: StageTimer = field(default_factory=StageTimer)
+    log: BakeLog = field(default_factory=BakeLog)
+
+
+def check_memory(settings: BakeSettings, target_count: int):
+    """Refuse a bake whose estimated peak exceeds the memory available now."""
+    need = memory.estimate_bake_bytes(settings.resolution)
+    have = memory.available_memory_bytes()
+    if need > have:
+        raise BakeInputError(
+            f"resolution {settings.resolution} needs about {need / 2**30:.1f} GiB per object, "
+            f"but only {have / 2**30:.1f} GiB of memory is available"
+        )
+
+
+def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeResult,
+               should_stop=None, cache_dir=None):
+    """Bake every target; yields (fraction in [0, 1], message) between units of work.
+
+    geometry: core.geometry.SceneGeometry; target_indices: instance indices to bake.
+    Fills `result.lightmaps` in target order.  Raises BakeCancelled when should_stop()
+    turns True, BakeInputError for targets that cannot be baked.
+    """
+    settings.validate()
+    check_memory(settings, len(target_indices))
+    timer = result.timer
+    res = int(settings.resolution)
+
+    def stop_check():
+        if should_stop is not None and should_stop():
+            raise BakeCancelled("bake cancelled")
+
+    # Unwrap and rasterize first: bad UVs fail before any ray is traced.
+    prepared = []
+    for order, index in enumerate(target_indices):
+        stop_check()
+        inst = geometry.instances[index]
+        kept = geometry.kept_local_triangles[index]
+        lightmap = TargetLightmap(name=inst.name, instance_index=index, resolution=res, covered_texels=0)
+        corner_uvs = inst.corner_uvs
+        if corner_uvs is None:
+            yield (0.0, f"unwrapping {inst.name}")
+            with timer.stage("unwrap"):
+                corner_uvs, cached = unwrap_xatlas(
+                    inst.local_positions, inst.triangles, res, max(1, int(settings.margin)), cache_dir
+                )
+            lightmap.unwrapped = True
+            result.log.info(f"{inst.name}: {'reused cached' if cached else 'new'} xatlas unwrap")
+        lightmap.corner_uvs = corner_uvs
+        with timer.stage("texels"):
+            texels = rasterize_texels(np.asarray(corner_uvs)[kept], res, res)
+        if texels.count == 0:
+            raise BakeInputError(f"object '{inst.name}': its UV map covers no texels (all UVs outside [0, 1] or of zero area)")
+        lightmap.covered_texels = texels.count
+        prepared.append((lightmap, texels))
+
+    total_work = sum(t.count for _, t in prepared) or 1
+    done_work = 0
+    with timer.stage("trace"):
+        tracer = Tracer(geometry.vertices, geometry.triangles, settings.thread_count)
+    try:
+        for order, (lightmap, texels) in enumerate(prepared):
+            stop_check()
+            index = lightmap.instance_index
+            start, _ = geometry.instance_triangle_ranges[index]
+            with timer.stage("texels"):
+                surface = texel_surface(texels, geometry, start)
+            others = overlapping_instances(geometry, index)
+            contact_tracer = None
+            with timer.stage("trace"):
+                if others:
+                    tri = np.concatenate([
+                        geometry.triangles[slice(*geometry.instance_triangle_ranges[o])] for o in others
+                    ])
+                    contact_tracer = Tracer(geometry.vertices, tri, 1)
+            progress_box = [0.0]
+
+            def progress(fraction, box=progress_box):
+                box[0] = fraction
+
+            yield (done_work / total_work, f"tracing {lightmap.name}")
+            with timer.stage("trace"):
+                ao = ao_brute_force(
+                    tracer, surface, settings.samples, settings.ao_distance, settings.seed,
+                    stream=order, contact_tracer=contact_tracer, progress=progress,
+                    should_stop=should_stop,
+                )
+                if contact_tracer is not None:
+                    result.rays += contact_tracer.rays_traced
+                    contact_tracer.close()
+            with timer.stage("post"):
+                image = np.zeros((res * res, 4), dtype=np.float32)
+                image[texels.texel_index, :3] = ao[:, None]
+                image[texels.texel_index, 3] = 1.0
+                image = image.reshape(res, res, 4)
+                mask = texels.coverage_mask()
+                rgb, _ = dilate(image[..., :3], mask, settings.margin)
+                image[..., :3] = rgb
+                # Every value written is finite: a NaN here is a core bug, never an image.
+                if not np.all(np.isfinite(image)):
+                    raise FloatingPointError(f"non-finite lightmap values for {lightmap.name}")
+                lightmap.pixels = image
+            done_work += texels.count
+            result.lightmaps.append(lightmap)
+            yield (done_work / total_work, f"baked {lightmap.name}")
+    finally:
+        result.rays += tracer.rays_traced
+        tracer.close()
+
+
+def bake(geometry, target_indices, settings: BakeSettings, should_stop=None, cache_dir=None) -> BakeResult:
+    """Run `bake_steps` to the end; returns the BakeResult."""
+    result = BakeResult()
+    for _ in bake_steps(geometry, target_indices, settings, result, should_stop, cache_dir):
+        pass
+    return result
+
+
+_UNSAFE = re.compile(r"[^A-Za-z0-9._-]")
+
+
+def safe_file_stem(name: str, used: set) -> str:
+    """A file name stem from an object name: only [A-Za-z0-9._-], no leading dot, unique
+    (case-insensitively, for case-insensitive file systems) among `used`, which it updates.
+    """
+    stem = _UNSAFE.sub("_", name).lstrip(".") or "object"
+    stem = stem[:120]
+    candidate, n = stem, 2
+    while candidate.lower() in used:
+        candidate = f"{stem}_{n}"
+        n += 1
+    used.add(candidate.lower())
+    return candidate
+
+
+def write_lightmaps(result: BakeResult, out_dir: str):
+    """Write `<object>.exr` per lightmap into out_dir (RGBA float, linear)."""
+    with result.timer.stage("write"):
+        os.makedirs(out_dir, exist_ok=True)
+        used = {"report"}
+        for lightmap in result.lightmaps:
+            stem = safe_file_stem(lightmap.name, used)
+            lightmap.file = stem + ".exr"
+            write_image(os.path.join(out_dir, lightmap.file), lightmap.pixels)
+
+
+def build_report(result: BakeResult, settings: BakeSettings, wall_seconds: float):
+    """The report.json contents: wall time, seconds per stage, rays, settings, objects."""
+    return {
+        "seconds": round(wall_seconds, 6),
+        "stages": {k: round(v, 6) for k, v in result.timer.seconds.items()},
+        "rays": int(result.rays),
+        "settings": {**asdict(settings), "threads": settings.thread_count},
+        "objects": [
+            {
+                "name": lm.name,
+                "file": lm.file,
+                "resolution": lm.resolution,
+                "covered_texels": int(lm.covered_texels),
+                "unwrapped": bool(lm.unwrapped),
+            }
+            for lm in result.lightmaps
+        ],
+        "warnings": list(result.log.warnings),
+    }
+
+
+def write_report(path: str, report: dict):
+    with open(path, "w", encoding="utf-8") as f:
+        json.dump(report, f, indent=2)

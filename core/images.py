@@ -1,0 +1,59 @@
+"""Image files through OpenImageIO.
+
+Arrays in core are stored with row 0 at v = 0 (the bottom of the texture, as Blender stores
+image pixels).  Image files store the top row first, so rows are flipped on the way out and
+in; a written EXR loaded into Blender lands on the same UVs it was baked from.
+"""
+
+import os
+
+import numpy as np
+
+
+def write_image(path, pixels, half: bool = False):
+    """Write (h, w, c) float32 pixels (row 0 = v = 0) to `path`; format from the extension.
+
+    EXR is written linear as float (or half); PNG as 16-bit, clamped to [0, 1].
+    """
+    import OpenImageIO as oiio
+
+    pixels = np.ascontiguousarray(np.flipud(np.asarray(pixels, dtype=np.float32)))
+    height, width, channels = pixels.shape
+    ext = os.path.splitext(path)[1].lower()
+    if ext == ".png":
+        fmt = oiio.UINT16
+        pixels = np.clip(pixels, 0.0, 1.0)
+    elif ext == ".exr" and half:
+        fmt = oiio.HALF
+    else:
+        fmt = oiio.FLOAT
+    spec = oiio.ImageSpec(width, height, channels, fmt)
+    if channels == 4:
+        spec.channelnames = ("R", "G", "B", "A")
+        spec.alpha_channel = 3
+    if ext == ".exr":
+        spec.attribute("compression", "zip")
+    out = oiio.ImageOutput.create(path)
+    if out is None:
+        raise OSError(f"cannot create image writer for {path}: {oiio.geterror()}")
+    try:
+        if not out.open(path, spec):
+            raise OSError(f"cannot open {path} for writing: {out.geterror()}")
+        if not out.write_image(pixels):
+            raise OSError(f"cannot write {path}: {out.geterror()}")
+    finally:
+        out.close()
+
+
+def read_image(path):
+    """Read an image as (h, w, c) float32 with row 0 = v = 0."""
+    import OpenImageIO as oiio
+
+    inp = oiio.ImageInput.open(path)
+    if inp is None:
+        raise OSError(f"cannot open {path}: {oiio.geterror()}")
+    try:
+        pixels = inp.read_image(format=oiio.FLOAT)
+    finally:
+        inp.close()
+    return np.flipud(np.asarray(pixels, dtype=np.float32)).copy()

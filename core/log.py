@@ -1,0 +1,19 @@
+"""A log of warnings collected by core, replayed by the caller (CLI or operator).
+
+Core never prints: glTF-Blender-IO's export log does the same, so the Blender operator can
+turn each entry into `self.report` and the CLI into a line on stderr.
+"""
+
+from dataclasses import dataclass, field
+
+
+@dataclass
+class BakeLog:
+    warnings: list = field(default_factory=list)
+    infos: list = field(default_factory=list)
+
+    def warning(self, message: str) -> None:
+        self.warnings.append(message)
+
+    def info(self, message: str) -> None:
+        self.infos.append(message)

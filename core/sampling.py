@@ -1,0 +1,90 @@
+"""Hemisphere sampling: stratified cosine-weighted directions and their pdf.
+
+Paired names after pbrt-v4: `sample_cosine_hemisphere` / `cosine_hemisphere_pdf`.
+Directions are generated in a local frame (z = normal) and turned to world space with an
+orthonormal basis built from the normal (Duff et al. 2017, branchless and continuous enough
+for sampling).
+"""
+
+import math
+
+import numpy as np
+
+
+def sample_cosine_hemisphere(u1, u2):
+    """Map uniform numbers to cosine-distributed local directions (z up).
+
+    u1, u2: (...,) float arrays in [0, 1).  Returns (..., 3) float32 unit vectors with
+    z = cos θ = sqrt(1 − u1), so pdf(ω) = cos θ / π (REFERENCE.md §1).
+    """
+    cos_theta = np.sqrt(np.maximum(0.0, 1.0 - u1))
+    sin_theta = np.sqrt(np.maximum(0.0, u1))
+    phi = (2.0 * math.pi) * u2
+    return np.stack(
+        [sin_theta * np.cos(phi), sin_theta * np.sin(phi), cos_theta], axis=-1
+    ).astype(np.float32)
+
+
+def cosine_hemisphere_pdf(cos_theta):
+    """Solid-angle pdf of `sample_cosine_hemisphere`: cos θ / π, 0 below the horizon."""
+    return np.maximum(cos_theta, 0.0) / math.pi
+
+
+def stratum_counts(samples: int):
+    """Split `samples` rays into M (θ) × N (φ) strata with N ≈ 2M (REFERENCE.md §1).
+
+    Returns (M, N, extra): M·N stratified rays plus `extra` unstratified ones, so the total
+    is exactly `samples` and the estimator stays unbiased for any sample count.
+    """
+    samples = int(samples)
+    m = max(1, int(math.sqrt(samples / 2.0)))
+    n = max(1, samples // m)
+    return m, n, samples - m * n
+
+
+def stratified_cosine_hemisphere_local(count: int, samples: int, rng):
+    """Stratified cosine-weighted directions for `count` points, `samples` each.
+
+    Stratum (j, k) of an M×N grid: θ = acos sqrt(1 − (j + ξ1)/M), φ = 2π (k + ξ2)/N, which is
+    the cosine map applied to jittered grid cells; fresh ξ per point and stratum.
+    Returns (count, samples, 3) float32 local directions (z = normal).
+    """
+    m, n, extra = stratum_counts(samples)
+    j = np.repeat(np.arange(m), n)
+    k = np.tile(np.arange(n), m)
+    xi = rng.random((count, m * n, 2), dtype=np.float32)
+    u1 = (j + xi[..., 0]) / m
+    u2 = (k + xi[..., 1]) / n
+    if extra:
+        free = rng.random((count, extra, 2), dtype=np.float32)
+        u1 = np.concatenate([u1, free[..., 0]], axis=1)
+        u2 = np.concatenate([u2, free[..., 1]], axis=1)
+    return sample_cosine_hemisphere(u1, u2)
+
+
+def orthonormal_basis(normals):
+    """Tangent frames for unit normals (Duff et al., "Building an Orthonormal Basis, Revisited").
+
+    normals: (n, 3) float32 unit vectors.  Returns tangents, bitangents: (n, 3) float32, with
+    (tangent, bitangent, normal) right-handed.
+    """
+    nx, ny, nz = normals[:, 0], normals[:, 1], normals[:, 2]
+    sign = np.where(nz >= 0.0, 1.0, -1.0).astype(np.float32)
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    tangents = np.stack([1.0 + sign * nx * nx * a, sign * b, -sign * nx], axis=-1)
+    bitangents = np.stack([b, sign + ny * ny * a, -ny], axis=-1)
+    return tangents.astype(np.float32), bitangents.astype(np.float32)
+
+
+def local_to_world(local_dirs, normals):
+    """Rotate local directions (z = normal) into world space.
+
+    local_dirs: (n, s, 3) float32; normals: (n, 3) float32.  Returns (n, s, 3) float32.
+    """
+    t, b = orthonormal_basis(normals)
+    return (
+        local_dirs[..., 0:1] * t[:, None, :]
+        + local_dirs[..., 1:2] * b[:, None, :]
+        + local_dirs[..., 2:3] * normals[:, None, :]
+    ).astype(np.float32)

@@ -1,0 +1,205 @@
+"""Lightmap texels: rasterize a target's UV triangles and find each texel's surface point.
+
+Texel (col, row) covers UV square [col, col+1]/W × [row, row+1]/H and its centre is the
+sample point when a UV triangle covers it.  Row 0 is v = 0 (Blender's image convention:
+pixel rows start at the bottom); images.py flips rows when writing files.
+
+Texels that a triangle touches without covering the centre (thin charts, chart borders)
+still bake: their sample point is the point of the triangle closest to the texel centre,
+pulled a hair toward the triangle's centroid so it lies strictly inside.  This is what
+lets a one-texel-wide chart bake at all (conservative rasterization).
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+
+# Candidate texels processed per chunk of triangles, to bound temporary memory.
+CHUNK_CANDIDATES = 4_000_000
+# Barycentric pull toward the centroid for touched (not centre-covered) texels.
+EDGE_PULL = 1e-4
+# UV triangles with less doubled area than this (in texels²) cannot be rasterized.
+MIN_UV_DOUBLE_AREA = 1e-12
+
+
+@dataclass
+class TexelSet:
+    """The baked texels of one target at one resolution.
+
+    width, height: image size in texels.
+    texel_index: (k,) int64 flat index row * width + col.
+    triangle: (k,) int32 index into the target's triangles.
+    barycentrics: (k, 3) float64 weights of the triangle's corners.
+    centre_covered: (k,) bool, False for texels baked through conservative coverage.
+    """
+
+    width: int
+    height: int
+    texel_index: np.ndarray
+    triangle: np.ndarray
+    barycentrics: np.ndarray
+    centre_covered: np.ndarray
+
+    @property
+    def count(self) -> int:
+        return len(self.texel_index)
+
+    def coverage_mask(self):
+        """(height, width) bool: texels baked from the object's UV triangles."""
+        mask = np.zeros(self.width * self.height, dtype=bool)
+        mask[self.texel_index] = True
+        return mask.reshape(self.height, self.width)
+
+
+def _closest_on_boundary(a, b, c, p):
+    """Closest point to p on the boundary of triangles (a, b, c), all (n, 2) float64.
+
+    Returns barycentrics (n, 3) float64 of that point and its offset from p (n, 2).
+    """
+    best_bary = np.zeros((len(p), 3))
+    best_dist = np.full(len(p), np.inf)
+    best_delta = np.zeros((len(p), 2))
+    for start, end, i0, i1 in ((a, b, 0, 1), (b, c, 1, 2), (c, a, 2, 0)):
+        edge = end - start
+        length_sq = np.maximum(np.einsum("ij,ij->i", edge, edge), 1e-300)
+        t = np.clip(np.einsum("ij,ij->i", p - start, edge) / length_sq, 0.0, 1.0)
+        q = start + t[:, None] * edge
+        delta = q - p
+        dist = np.einsum("ij,ij->i", delta, delta)
+        better = dist < best_dist
+        bary = np.zeros((len(p), 3))
+        bary[:, i0] = 1.0 - t
+        bary[:, i1] = t
+        best_bary[better] = bary[better]
+        best_dist[better] = dist[better]
+        best_delta[better] = delta[better]
+    return best_bary, best_delta
+
+
+def rasterize_texels(corner_uvs, width: int, height: int) -> TexelSet:
+    """Find the texels a set of UV triangles bakes, and their sample points.
+
+    corner_uvs: (t, 3, 2) float32 UVs per triangle corner.  Where triangles overlap in UV
+    space, a texel whose centre is covered goes to the lowest triangle index covering it;
+    a touched texel goes to the nearest triangle.
+    """
+    uv = np.asarray(corner_uvs, dtype=np.float64).reshape(-1, 3, 2)
+    scale = np.array([width, height], dtype=np.float64)
+    pix = uv * scale
+    a_all, b_all, c_all = pix[:, 0], pix[:, 1], pix[:, 2]
+    double_area = (b_all[:, 0] - a_all[:, 0]) * (c_all[:, 1] - a_all[:, 1]) - (
+        b_all[:, 1] - a_all[:, 1]
+    ) * (c_all[:, 0] - a_all[:, 0])
+    finite = np.all(np.isfinite(pix.reshape(-1, 6)), axis=1)
+    usable = np.flatnonzero(finite & (np.abs(double_area) > MIN_UV_DOUBLE_AREA))
+
+    lo = np.floor(pix.min(axis=1)).astype(np.int64)
+    hi = np.floor(pix.max(axis=1)).astype(np.int64)
+    lo = np.clip(lo, 0, [width - 1, height - 1])
+    hi = np.clip(hi, 0, [width - 1, height - 1])
+    # Triangles entirely outside [0, 1]² contribute nothing.
+    inside_image = np.all(pix.max(axis=1) >= 0.0, axis=1) & np.all(pix.min(axis=1) <= scale, axis=1)
+    usable = usable[inside_image[usable]]
+    nx = hi[:, 0] - lo[:, 0] + 1
+    ny = hi[:, 1] - lo[:, 1] + 1
+    counts = nx * ny
+
+    found_texel, found_tri, found_bary, found_rank, found_key = [], [], [], [], []
+    start = 0
+    while start < len(usable):
+        stop = start
+        total = 0
+        while stop < len(usable) and (total == 0 or total + counts[usable[stop]] <= CHUNK_CANDIDATES):
+            total += counts[usable[stop]]
+            stop += 1
+        tris = usable[start:stop]
+        start = stop
+
+        rep = np.repeat(tris, counts[tris])
+        first = np.repeat(np.cumsum(counts[tris]) - counts[tris], counts[tris])
+        offset = np.arange(len(rep)) - first
+        col = lo[rep, 0] + offset % nx[rep]
+        row = lo[rep, 1] + offset // nx[rep]
+        centre = np.stack([col + 0.5, row + 0.5], axis=1)
+        a, b, c = a_all[rep], b_all[rep], c_all[rep]
+        area = double_area[rep]
+        w0 = ((b[:, 0] - centre[:, 0]) * (c[:, 1] - centre[:, 1]) - (b[:, 1] - centre[:, 1]) * (c[:, 0] - centre[:, 0])) / area
+        w1 = ((c[:, 0] - centre[:, 0]) * (a[:, 1] - centre[:, 1]) - (c[:, 1] - centre[:, 1]) * (a[:, 0] - centre[:, 0])) / area
+        w2 = 1.0 - w0 - w1
+        bary = np.stack([w0, w1, w2], axis=1)
+        covered = np.all(bary >= -1e-9, axis=1)
+
+        rest = np.flatnonzero(~covered)
+        edge_bary, delta = _closest_on_boundary(a[rest], b[rest], c[rest], centre[rest])
+        touched = np.all(np.abs(delta) <= 0.5 + 1e-9, axis=1)
+        rest = rest[touched]
+        edge_bary = (1.0 - EDGE_PULL) * edge_bary[touched] + EDGE_PULL / 3.0
+        distance = np.einsum("ij,ij->i", delta[touched], delta[touched])
+
+        keep = np.concatenate([np.flatnonzero(covered), rest])
+        found_texel.append(row[keep] * width + col[keep])
+        found_tri.append(rep[keep])
+        found_bary.append(np.concatenate([np.clip(bary[covered], 0.0, 1.0), edge_bary]))
+        # Rank 0 beats rank 1; within a rank the smaller key wins.
+        found_rank.append(np.concatenate([np.zeros(covered.sum(), np.int8), np.ones(len(rest), np.int8)]))
+        found_key.append(np.concatenate([rep[covered].astype(np.float64), distance]))
+
+    if not found_texel:
+        empty = np.zeros(0, np.int64)
+        return TexelSet(width, height, empty, empty.astype(np.int32), np.zeros((0, 3)), empty.astype(bool))
+    texel = np.concatenate(found_texel)
+    tri = np.concatenate(found_tri)
+    bary = np.concatenate(found_bary)
+    rank = np.concatenate(found_rank)
+    key = np.concatenate(found_key)
+    order = np.lexsort((tri, key, rank, texel))
+    texel, tri, bary, rank = texel[order], tri[order], bary[order], rank[order]
+    unique_texel, first = np.unique(texel, return_index=True)
+    bary = bary[first]
+    bary /= bary.sum(axis=1, keepdims=True)
+    return TexelSet(
+        width=width,
+        height=height,
+        texel_index=unique_texel,
+        triangle=tri[first].astype(np.int32),
+        barycentrics=bary,
+        centre_covered=rank[first] == 0,
+    )
+
+
+@dataclass
+class TexelSurface:
+    """World-space surface samples of a TexelSet.
+
+    positions: (k, 3) float32 (scene space: world minus origin_shift).
+    shading_normals: (k, 3) float32 unit, interpolated split normals.
+    geometric_normals: (k, 3) float32 unit face normals.
+    scene_triangle: (k,) int32 index into SceneGeometry's triangles.
+    """
+
+    positions: np.ndarray
+    shading_normals: np.ndarray
+    geometric_normals: np.ndarray
+    scene_triangle: np.ndarray
+
+
+def texel_surface(texels: TexelSet, geometry, triangle_offset: int) -> TexelSurface:
+    """Interpolate position and normals at each texel's sample point.
+
+    triangle_offset: index of the target's first triangle in `geometry`.
+    """
+    scene_tri = texels.triangle.astype(np.int64) + triangle_offset
+    corners = geometry.vertices[geometry.triangles[scene_tri]].astype(np.float64)  # (k, 3, 3)
+    bary = texels.barycentrics[:, :, None]
+    positions = np.sum(corners * bary, axis=1)
+    normals = np.sum(geometry.corner_normals[scene_tri].astype(np.float64) * bary, axis=1)
+    geometric = geometry.geometric_normals[scene_tri]
+    length = np.linalg.norm(normals, axis=1, keepdims=True)
+    # Opposing corner normals can cancel; the face normal is the only sensible fallback.
+    normals = np.where(length > 1e-6, normals / np.maximum(length, 1e-300), geometric)
+    return TexelSurface(
+        positions=positions.astype(np.float32),
+        shading_normals=normals.astype(np.float32),
+        geometric_normals=geometric.astype(np.float32),
+        scene_triangle=scene_tri.astype(np.int32),
+    )

@@ -1,0 +1,142 @@
+"""Embree ray queries over the scene, in batches split across a thread pool.
+
+embreex releases the GIL inside `EmbreeScene.run`, so Python threads trace in parallel
+(measured here: 12 Mrays/s on one thread, 22 Mrays/s on two, for bounded occlusion rays).
+Batches are cut at fixed sizes, independent of the thread count, and results are written
+back in batch order: the output is the same for any number of threads.
+"""
+
+import os
+import threading
+from concurrent.futures import ThreadPoolExecutor
+
+import numpy as np
+from embreex import rtcore_scene
+from embreex.mesh_construction import TriangleMesh
+
+# Rays per `run` call. Big enough that the Python overhead per call is negligible
+# (< 1 %), small enough that two threads stay busy on a few hundred thousand rays.
+BATCH_RAYS = 65536
+
+MISS = -1
+
+
+def default_thread_count() -> int:
+    return max(1, os.cpu_count() or 1)
+
+
+class Tracer:
+    """Closest-hit and occlusion queries against a fixed set of triangles.
+
+    vertices: (V, 3) float32; triangles: (T, 3) int32.
+    """
+
+    def __init__(self, vertices, triangles, threads: int = None):
+        self.threads = max(1, int(threads or default_thread_count()))
+        self.rays_traced = 0
+        self._count_lock = threading.Lock()
+        self.triangle_count = len(triangles)
+        self._scene = None
+        if len(triangles):
+            self._scene = rtcore_scene.EmbreeScene()
+            self._mesh = TriangleMesh(
+                self._scene,
+                np.ascontiguousarray(vertices, dtype=np.float32),
+                np.ascontiguousarray(triangles, dtype=np.int32),
+            )
+            # embreex commits the BVH lazily on the first query; do it here, on one thread,
+            # so that concurrent first queries never race on the commit.
+            probe = np.zeros((1, 3), np.float32)
+            self._scene.run(probe, probe + np.float32(1.0), dists=np.float32(0.0), query="OCCLUDED")
+        self._pool = ThreadPoolExecutor(self.threads) if self.threads > 1 else None
+
+    def _count(self, rays):
+        with self._count_lock:
+            self.rays_traced += rays
+
+    def close(self):
+        if self._pool is not None:
+            self._pool.shutdown(wait=True)
+            self._pool = None
+
+    def __enter__(self):
+        return self
+
+    def __exit__(self, *exc):
+        self.close()
+
+    def _batches(self, count):
+        return [slice(s, min(s + BATCH_RAYS, count)) for s in range(0, count, BATCH_RAYS)]
+
+    def _map(self, func, count):
+        self.map_in_order(func, self._batches(count))
+
+    def map_in_order(self, func, items):
+        """Run func over items on the pool; returns results in item order.
+
+        Work inside func that calls `occluded(..., parallel=False)` or NumPy on large arrays
+        runs concurrently, since both release the GIL.
+        """
+        if self._pool is None or len(items) <= 1:
+            return [func(item) for item in items]
+        return list(self._pool.map(func, items))
+
+    def occluded(self, origins, directions, max_distances, parallel=True):
+        """Any hit within (0, max_distance] along each ray.
+
+        origins, directions: (n, 3) float32 (directions need not be unit; distances are in
+        units of |direction|); max_distances: (n,) float32 or a scalar.
+        Returns (n,) bool.
+        """
+        count = len(origins)
+        result = np.zeros(count, dtype=bool)
+        if count == 0 or self._scene is None:
+            return result
+        origins = np.ascontiguousarray(origins, dtype=np.float32)
+        directions = np.ascontiguousarray(directions, dtype=np.float32)
+        tfar = np.array(np.broadcast_to(np.asarray(max_distances, dtype=np.float32), (count,)))
+
+        def trace(batch):
+            ids = self._scene.run(
+                origins[batch], directions[batch],
+                dists=np.ascontiguousarray(tfar[batch]), query="OCCLUDED",
+            )
+            result[batch] = ids != MISS
+
+        if parallel:
+            self._map(trace, count)
+        else:
+            for batch in self._batches(count):
+                trace(batch)
+        self._count(count)
+        return result
+
+    def intersect(self, origins, directions, max_distances=np.float32(1e30)):
+        """Closest hit per ray.
+
+        Returns (triangle (n,) int32, −1 on a miss; distance (n,) float32, max_distance on a
+        miss; barycentric u, v (n,) float32 of the hit on its triangle).
+        """
+        count = len(origins)
+        triangle = np.full(count, MISS, dtype=np.int32)
+        tfar = np.array(np.broadcast_to(np.asarray(max_distances, dtype=np.float32), (count,)))
+        u = np.zeros(count, np.float32)
+        v = np.zeros(count, np.float32)
+        if count == 0 or self._scene is None:
+            return triangle, tfar, u, v
+        origins = np.ascontiguousarray(origins, dtype=np.float32)
+        directions = np.ascontiguousarray(directions, dtype=np.float32)
+
+        def trace(batch):
+            out = self._scene.run(
+                origins[batch], directions[batch],
+                dists=np.ascontiguousarray(tfar[batch]), output=1,
+            )
+            triangle[batch] = out["primID"]
+            tfar[batch] = out["tfar"]
+            u[batch] = out["u"]
+            v[batch] = out["v"]
+
+        self._map(trace, count)
+        self._count(count)
+        return triangle, tfar, u, v
