@@ -3,7 +3,6 @@ PYTHON ?= python3.11
 VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
-SITE = $(shell $(PY) -c "import sysconfig; print(sysconfig.get_paths()['purelib'])")
 SAMPLE ?= sample_blends/courtyard.blend
 BAKE_ARGS ?= --lighting ao --method brute --resolution 128 --samples 64
 
@@ -19,7 +18,7 @@ $(STAMP): requirements.txt
 	$(PY) -m pip install --disable-pip-version-check -q -r requirements.txt
 	mkdir -p $(VENV)/devpkg
 	ln -sfn "$(CURDIR)" $(VENV)/devpkg/gibake
-	echo "$(CURDIR)/$(VENV)/devpkg" > "$(SITE)/gibake-dev.pth"
+	echo "$(CURDIR)/$(VENV)/devpkg" > "$$($(PY) -c 'import sysconfig; print(sysconfig.get_paths()["purelib"])')/gibake-dev.pth"
 	$(PY) -c "import gibake.core, bpy, embreex, xatlas, OpenImageIO" 
 	touch $(STAMP)
 

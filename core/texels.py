@@ -86,11 +86,12 @@ def rasterize_texels(corner_uvs, width: int, height: int) -> TexelSet:
     uv = np.asarray(corner_uvs, dtype=np.float64).reshape(-1, 3, 2)
     scale = np.array([width, height], dtype=np.float64)
     pix = uv * scale
+    finite = np.all(np.isfinite(pix.reshape(-1, 6)), axis=1)
+    pix = np.where(finite[:, None, None], pix, 0.0)
     a_all, b_all, c_all = pix[:, 0], pix[:, 1], pix[:, 2]
     double_area = (b_all[:, 0] - a_all[:, 0]) * (c_all[:, 1] - a_all[:, 1]) - (
         b_all[:, 1] - a_all[:, 1]
     ) * (c_all[:, 0] - a_all[:, 0])
-    finite = np.all(np.isfinite(pix.reshape(-1, 6)), axis=1)
     usable = np.flatnonzero(finite & (np.abs(double_area) > MIN_UV_DOUBLE_AREA))
 
     lo = np.floor(pix.min(axis=1)).astype(np.int64)

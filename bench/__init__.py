@@ -1,0 +1,1 @@
+"""Benchmarks: `make bench` runs `python -m gibake.bench.ao_bench`."""

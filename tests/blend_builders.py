@@ -1,0 +1,70 @@
+"""Scenes built with bpy for the glue and Cycles tests.  Each builder starts from an empty
+factory file so tests never depend on each other's state."""
+
+import numpy as np
+
+import bpy
+
+
+def empty_scene(ao_distance=1.0, world=True):
+    bpy.ops.wm.read_factory_settings(use_empty=True)
+    scene = bpy.context.scene
+    scene.render.engine = "CYCLES"
+    scene.cycles.device = "CPU"
+    if world:
+        scene.world = bpy.data.worlds.new("World")
+        scene.world.light_settings.distance = ao_distance
+    return scene
+
+
+def add_mesh(kind, name, **kwargs):
+    getattr(bpy.ops.mesh, f"primitive_{kind}_add")(**kwargs)
+    obj = bpy.context.active_object
+    obj.name = name
+    obj.data.name = name
+    return obj
+
+
+def box_on_floor_scene(ao_distance=1.0):
+    """Floor (4×4), a cube resting on it, a smooth sphere: each with primitive UVs."""
+    scene = empty_scene(ao_distance)
+    add_mesh("plane", "Floor", size=4)
+    add_mesh("cube", "Cube", size=1, location=(0.3, 0, 0.5))
+    add_mesh("uv_sphere", "Ball", radius=0.4, location=(-1, 0.5, 0.4))
+    bpy.ops.object.shade_smooth()
+    return scene
+
+
+def mesh_from_arrays(name, vertices, faces):
+    mesh = bpy.data.meshes.new(name)
+    mesh.from_pydata([tuple(v) for v in vertices], [], [tuple(f) for f in faces])
+    obj = bpy.data.objects.new(name, mesh)
+    bpy.context.scene.collection.objects.link(obj)
+    return obj
+
+
+def cycles_bake_ao(obj, resolution, samples):
+    """Cycles' AO bake of obj onto its active UV map: (res, res, 4) float32, row 0 = v 0.
+
+    The image starts with alpha 0 and margin 0, so alpha == 1 marks the texels Cycles baked.
+    Adaptive sampling is off so every texel gets all samples (a converged reference).
+    """
+    scene = bpy.context.scene
+    scene.cycles.samples = samples
+    scene.cycles.use_adaptive_sampling = False
+    image = bpy.data.images.new(f"{obj.name}_cycles", resolution, resolution, float_buffer=True)
+    image.pixels.foreach_set(np.zeros(resolution * resolution * 4, np.float32))
+    material = bpy.data.materials.new(f"{obj.name}_bake")
+    material.use_nodes = True
+    node = material.node_tree.nodes.new("ShaderNodeTexImage")
+    node.image = image
+    material.node_tree.nodes.active = node
+    obj.data.materials.clear()
+    obj.data.materials.append(material)
+    bpy.ops.object.select_all(action="DESELECT")
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.bake(type="AO", margin=0, use_clear=False)
+    pixels = np.empty(resolution * resolution * 4, np.float32)
+    image.pixels.foreach_get(pixels)
+    return pixels.reshape(resolution, resolution, 4)

@@ -1,0 +1,90 @@
+"""UV rasterization, dilation and image files."""
+
+import numpy as np
+
+from gibake.core.dilate import dilate
+from gibake.core.images import read_image, write_image
+from gibake.core.texels import rasterize_texels
+
+
+def square_uvs(lo, hi):
+    (u0, v0), (u1, v1) = lo, hi
+    return np.array([[(u0, v0), (u1, v0), (u1, v1)], [(u0, v0), (u1, v1), (u0, v1)]], np.float32)
+
+
+def test_full_square_covers_every_texel_once():
+    texels = rasterize_texels(square_uvs((0, 0), (1, 1)), 16, 8)
+    assert texels.count == 128
+    assert np.all(texels.centre_covered)
+    assert np.array_equal(texels.texel_index, np.arange(128))
+
+
+def test_sample_points_are_texel_centres_and_rows_start_at_v0():
+    texels = rasterize_texels(square_uvs((0, 0), (1, 1)), 4, 4)
+    # Reconstruct the UV of each sample from its barycentrics and compare with the centre.
+    uv = square_uvs((0, 0), (1, 1)).astype(np.float64)
+    sample_uv = np.einsum("kc,kcd->kd", texels.barycentrics, uv[texels.triangle])
+    col, row = texels.texel_index % 4, texels.texel_index // 4
+    assert np.allclose(sample_uv, np.c_[(col + 0.5) / 4, (row + 0.5) / 4])
+
+
+def test_thin_chart_between_texel_centres_still_bakes():
+    # A sliver 0.2 texels wide that contains no texel centre.
+    res = 32
+    u0 = 10.6 / res
+    texels = rasterize_texels(square_uvs((u0, 0.1), (u0 + 0.2 / res, 0.9)), res, res)
+    assert texels.count > 0
+    assert not np.any(texels.centre_covered)
+    cols = texels.texel_index % res
+    assert np.all(cols == 10)
+    # Sample points lie inside the sliver.
+    uv = square_uvs((u0, 0.1), (u0 + 0.2 / res, 0.9)).astype(np.float64)
+    sample_uv = np.einsum("kc,kcd->kd", texels.barycentrics, uv[texels.triangle])
+    assert np.all((sample_uv[:, 0] >= u0) & (sample_uv[:, 0] <= u0 + 0.2 / res))
+
+
+def test_one_texel_chart():
+    res = 64
+    texels = rasterize_texels(square_uvs((20.3 / res, 20.3 / res), (20.7 / res, 20.7 / res)), res, res)
+    assert texels.count == 1 and texels.texel_index[0] == 20 * res + 20
+
+
+def test_degenerate_and_outside_uvs_give_no_texels():
+    flat = np.zeros((1, 3, 2), np.float32)
+    assert rasterize_texels(flat, 8, 8).count == 0
+    assert rasterize_texels(square_uvs((2, 2), (3, 3)), 8, 8).count == 0
+    nan = np.full((1, 3, 2), np.nan, np.float32)
+    assert rasterize_texels(nan, 8, 8).count == 0
+
+
+def test_overlapping_triangles_each_texel_once():
+    uvs = np.concatenate([square_uvs((0, 0), (1, 1)), square_uvs((0.25, 0.25), (0.75, 0.75))])
+    texels = rasterize_texels(uvs, 8, 8)
+    assert texels.count == 64 and len(np.unique(texels.texel_index)) == 64
+    assert np.all(texels.triangle < 2)  # lowest triangle index wins a covered centre
+
+
+def test_dilation_grows_by_margin_and_keeps_baked_values():
+    values = np.zeros((9, 9, 1), np.float32)
+    mask = np.zeros((9, 9), bool)
+    values[4, 4] = 0.7
+    mask[4, 4] = True
+    out, filled = dilate(values, mask, 2)
+    assert filled.sum() == 25 and np.allclose(out[filled, 0], 0.7)
+    assert out[4, 4, 0] == np.float32(0.7) and np.all(out[~filled] == 0)
+
+
+def test_exr_round_trip_keeps_orientation(tmp_path):
+    pixels = np.zeros((4, 6, 4), np.float32)
+    pixels[0, 0] = (1, 0, 0, 1)  # row 0 = v 0 = bottom
+    pixels[3, 5] = (0, 1, 0, 1)
+    path = str(tmp_path / "t.exr")
+    write_image(path, pixels)
+    assert np.array_equal(read_image(path), pixels)
+    import OpenImageIO as oiio
+
+    raw = oiio.ImageInput.open(path)
+    top_first = raw.read_image(format=oiio.FLOAT)
+    raw.close()
+    # In the file the top row comes first, so our bottom-left red texel is its last row.
+    assert tuple(top_first[3, 0]) == (1, 0, 0, 1)
