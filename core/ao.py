@@ -12,12 +12,15 @@ surface itself.
 import numpy as np
 
 from .contact import contact_mask
+from .errors import BakeCancelled
 from .ray_offset import offset_ray_origin
-from .sampling import local_to_world, stratified_cosine_hemisphere_local
+from .sampling import stratified_cosine_directions
 
 # Texels per work item: fixed (never derived from the thread count) so that the random
 # streams, and therefore the image, are the same for any number of threads.
 TEXELS_PER_WORK_ITEM = 2048
+# Shading and face normals closer than this cosine (0.26°) count as the same direction.
+FLAT_COSINE = np.float32(1.0 - 1e-5)
 
 
 def work_item_rng(seed: int, stream: int, item: int):
@@ -45,27 +48,30 @@ def ao_brute_force(tracer, surface, samples: int, distance: float, seed: int = 0
     origins = offset_ray_origin(surface.positions, surface.geometric_normals)
     items = [slice(s, min(s + TEXELS_PER_WORK_ITEM, count)) for s in range(0, count, TEXELS_PER_WORK_ITEM)]
 
+    # Directions below the geometric surface are only possible where the shading normal
+    # tilts away from the face normal (smooth shading, custom normals); elsewhere skip the
+    # test.  Flat faces differ by float rounding only, which tilts no sampled ray measurably.
+    tilted = np.einsum("nk,nk->n", surface.shading_normals, surface.geometric_normals) < FLAT_COSINE
+
     def bake_item(index):
         if should_stop is not None and should_stop():
             return None
         texels = items[index]
         rng = work_item_rng(seed, stream, index)
         n = texels.stop - texels.start
-        local = stratified_cosine_hemisphere_local(n, samples, rng)
-        directions = local_to_world(local, surface.shading_normals[texels])
-        above = np.einsum("nsk,nk->ns", directions, surface.geometric_normals[texels]) > 0.0
-        ray_origins = np.broadcast_to(origins[texels, None, :], directions.shape)
-        flat_above = above.reshape(-1)
-        blocked = np.ones(flat_above.shape, dtype=bool)
-        if distance > 0.0:
-            blocked[flat_above] = tracer.occluded(
-                ray_origins.reshape(-1, 3)[flat_above],
-                directions.reshape(-1, 3)[flat_above],
-                distance,
-                parallel=False,
-            )
+        directions = stratified_cosine_directions(surface.shading_normals[texels], samples, rng)
+        ray_origins = np.repeat(origins[texels], samples, axis=0)
+        ray_directions = directions.reshape(-1, 3)
+        if tilted[texels].any():
+            above = np.einsum("nsk,nk->ns", directions, surface.geometric_normals[texels]).reshape(-1) > 0.0
+            ray_origins, ray_directions = ray_origins[above], ray_directions[above]
         else:
-            blocked[:] = ~flat_above
+            above = slice(None)
+        blocked = np.ones(n * samples, dtype=bool)
+        if distance > 0.0:
+            blocked[above] = tracer.occluded(ray_origins, ray_directions, distance, parallel=False)
+        else:
+            blocked[above] = False
         return 1.0 - blocked.reshape(n, samples).mean(axis=1, dtype=np.float64)
 
     done = 0
@@ -74,12 +80,10 @@ def ao_brute_force(tracer, surface, samples: int, distance: float, seed: int = 0
     group = max(1, tracer.threads * 2)
     for first in range(0, len(items), group):
         if should_stop is not None and should_stop():
-            from .errors import BakeCancelled
             raise BakeCancelled("bake cancelled")
         indices = list(range(first, min(first + group, len(items))))
         for index, value in zip(indices, tracer.map_in_order(bake_item, indices)):
             if value is None:
-                from .errors import BakeCancelled
                 raise BakeCancelled("bake cancelled")
             ao[items[index]] = value
         done += len(indices)

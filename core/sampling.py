@@ -88,3 +88,42 @@ def local_to_world(local_dirs, normals):
         + local_dirs[..., 1:2] * b[:, None, :]
         + local_dirs[..., 2:3] * normals[:, None, :]
     ).astype(np.float32)
+
+
+def randomly_rotated_frames(normals, rng):
+    """Per-point frames (tangent', bitangent', normal), turned about the normal by a uniform
+    random angle.
+
+    Rotating the frame instead of the directions costs per point, not per ray: a shared
+    local direction set seen through a randomly rotated frame is, for that point, a fresh
+    uniformly rotated stratified set, so each point's estimate stays unbiased.
+    normals: (n, 3) float32 unit.  Returns (n, 3, 3) float32 whose rows are the axes, so
+    that world = local @ frame.
+    """
+    tangents, bitangents = orthonormal_basis(normals)
+    angle = rng.random(len(normals), dtype=np.float32) * np.float32(2.0 * math.pi)
+    c = np.cos(angle)[:, None]
+    s = np.sin(angle)[:, None]
+    frames = np.empty((len(normals), 3, 3), dtype=np.float32)
+    frames[:, 0] = c * tangents + s * bitangents
+    frames[:, 1] = c * bitangents - s * tangents
+    frames[:, 2] = normals
+    return frames
+
+
+# Distinct stratified sets per work item; each point draws one at random, so neighbouring
+# texels never share a jitter pattern (which would show as structured noise).
+DIRECTION_POOL_SIZE = 32
+
+
+def stratified_cosine_directions(normals, samples: int, rng):
+    """`samples` stratified cosine-weighted world directions around each normal.
+
+    normals: (n, 3) float32 unit.  Returns (n, samples, 3) float32 unit directions.
+    Each point gets one of DIRECTION_POOL_SIZE jittered M×N sets, in a frame randomly
+    rotated about its normal (see randomly_rotated_frames).
+    """
+    pool = stratified_cosine_hemisphere_local(DIRECTION_POOL_SIZE, samples, rng)
+    frames = randomly_rotated_frames(normals, rng)
+    choice = rng.integers(0, DIRECTION_POOL_SIZE, len(normals))
+    return np.matmul(pool[choice], frames)

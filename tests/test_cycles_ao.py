@@ -50,6 +50,11 @@ def test_ao_matches_cycles_bake(tmp_path, world):
     assert code == 0
     for name, reference in cycles.items():
         ours = read_image(str(tmp_path / f"{name}.exr"))
+        # Blender itself loads the file onto the same texels (row 0 = v 0).
+        loaded = bpy.data.images.load(str(tmp_path / f"{name}.exr"))
+        blender_pixels = np.empty(RES * RES * 4, np.float32)
+        loaded.pixels.foreach_get(blender_pixels)
+        assert np.allclose(blender_pixels.reshape(RES, RES, 4), ours, atol=1e-6), name
         both = (reference[..., 3] == 1.0) & (ours[..., 3] == 1.0)
         # Every texel Cycles bakes, gibake bakes too (gibake adds conservative edge texels).
         assert np.array_equal(both, reference[..., 3] == 1.0), name
