@@ -11,11 +11,8 @@ import os
 import sys
 import time
 
-from ..core.bake import (
-    LIGHTING_MODES, METHODS, BakeResult, BakeSettings, bake_steps, build_report, write_lightmaps, write_report,
-)
+from ..core.bake import LIGHTING_MODES, METHODS, BakeSettings, build_report, write_lightmaps, write_report
 from ..core.errors import BakeCancelled, GIBakeError
-from ..core.geometry import build_scene_geometry
 
 EXIT_OK = 0
 EXIT_USAGE = 2
@@ -80,10 +77,10 @@ def bake_loaded_file(args, started_at, load_seconds=0.0) -> int:
     """Bake the file bpy has loaded, with parsed args.  Returns an exit code."""
     import bpy
 
-    from .export import export_scene, resolve_targets, store_unwrap
+    from .export import store_unwrap
+    from .job import BakeJob
 
-    context = bpy.context
-    scene = context.scene
+    scene = bpy.context.scene
     settings = BakeSettings(
         lighting=args.lighting,
         method=args.method,
@@ -94,28 +91,23 @@ def bake_loaded_file(args, started_at, load_seconds=0.0) -> int:
         threads=args.threads,
         margin=args.margin,
     )
-    settings.validate()
-    result = BakeResult()
+    job = BakeJob(bpy.context, settings, args.objects, args.uv_map, started_at=started_at)
+    result = job.result
     result.timer.seconds["load"] = load_seconds
-    with result.timer.stage("export"):
-        targets = resolve_targets(context, args.objects)
-        instances, exported = export_scene(context, targets, args.uv_map)
-        geometry = build_scene_geometry(instances)
-    target_indices = [t.instance_index for t in exported]
     last_message = None
-    for fraction, message in bake_steps(geometry, target_indices, settings, result):
+    for fraction, message in job.steps():
         if message != last_message:
             _say(args, f"gibake: {fraction * 100:5.1f}%  {message}")
             last_message = message
     write_lightmaps(result, args.out)
     if args.save:
-        for target, lightmap in zip(exported, result.lightmaps):
-            if target.uv_name is None and lightmap.corner_uvs is not None:
+        for target, lightmap in job.pairs():
+            if target.uv_name is None:
                 warning = store_unwrap(target, lightmap.corner_uvs)
                 if warning:
                     result.log.warning(warning)
         bpy.ops.wm.save_mainfile()
-    report = build_report(result, settings, time.perf_counter() - started_at)
+    report = build_report(result, settings, job.elapsed())
     write_report(os.path.join(args.out, "report.json"), report)
     for warning in result.log.warnings:
         print(f"gibake: warning: {warning}", file=sys.stderr)

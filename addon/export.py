@@ -107,11 +107,12 @@ class ExportedTarget:
         self.loop_count = loop_count
 
 
-def export_scene(context, targets, uv_map=None):
+def export_scene(context, targets, uv_map=None, force_unwrap=False):
     """Every visible geometry instance as a MeshInstance; targets flagged and given UVs.
 
     targets: original objects from resolve_targets.  uv_map: a UV map every target must
-    have; None picks 'GIBake' where present and leaves the rest to be unwrapped.
+    have; None picks 'GIBake' where present and leaves the rest to be unwrapped;
+    force_unwrap ignores every existing UV map.
     Returns (instances list[MeshInstance], exported targets list[ExportedTarget]).
     """
     depsgraph = context.evaluated_depsgraph_get()
@@ -145,7 +146,9 @@ def export_scene(context, targets, uv_map=None):
             corner_uvs = None
             uv_name = None
             if is_target:
-                if uv_map:
+                if force_unwrap:
+                    loop_uvs = None
+                elif uv_map:
                     loop_uvs = _loop_uvs(mesh, uv_map)
                     if loop_uvs is None:
                         available = ", ".join(f"'{n}'" for n in mesh.uv_layers.keys()) or "none"

@@ -1,7 +1,12 @@
-"""Registration of everything gibake adds to Blender."""
+"""Registration of everything gibake adds to Blender: properties, operators, panels, and
+the `blender --command gibake` handler."""
 
 import bpy
 
+from . import operators, panels, properties
+
+classes = properties.classes + operators.classes + panels.classes
+_register_classes, _unregister_classes = bpy.utils.register_classes_factory(classes)
 _cli_handle = None
 
 
@@ -13,6 +18,8 @@ def _cli_handler(argv):
 
 def register():
     global _cli_handle
+    _register_classes()
+    properties.register_properties()
     if _cli_handle is None and hasattr(bpy.utils, "register_cli_command"):
         _cli_handle = bpy.utils.register_cli_command("gibake", _cli_handler)
 
@@ -22,3 +29,5 @@ def unregister():
     if _cli_handle is not None:
         bpy.utils.unregister_cli_command(_cli_handle)
         _cli_handle = None
+    properties.unregister_properties()
+    _unregister_classes()

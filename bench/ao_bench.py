@@ -58,6 +58,13 @@ RAW_POOL_RAYS = 1 << 22
 RAW_BATCH_RAYS = 65536
 RAW_BLOCK_TEXELS = 256
 PROFILE_SAMPLES = 1024
+# Timed runs are repeated and the fastest counts (another job on the 2 cores only ever
+# slows a run down); Cycles runs only while their repeats stay within this many seconds.
+REPEATS = 3
+CYCLES_REPEAT_BUDGET = 12.0
+# |gibake − reference| above this at the highest sample count is bias, not noise (the
+# reference's and a 1024-sample run's standard deviation are ≤ 0.02).
+OUTLIER_ERROR = 0.25
 TARGET_RAW_FRACTION = 0.85
 TARGET_SPEEDUP = 3.0
 
@@ -83,6 +90,44 @@ def quiet_stdout(enabled=True):
         os.dup2(saved, 1)
         os.close(saved)
         os.close(devnull)
+
+
+class CpuMeter:
+    """Wall time of a block, and the share of the machine's CPU that *other* processes used
+    meanwhile (from /proc/stat minus this process' own CPU time).  Another job on the same
+    cores (a test run, a build) slows both bakers; the share flags such timings."""
+
+    _hz = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
+
+    @staticmethod
+    def _busy():
+        try:
+            with open("/proc/stat", encoding="ascii") as f:
+                fields = [int(v) for v in f.readline().split()[1:]]
+        except (OSError, ValueError):
+            return None
+        # user nice system idle iowait irq softirq steal ...
+        return (sum(fields[:3]) + sum(fields[5:8])) / CpuMeter._hz
+
+    @staticmethod
+    def _own():
+        t = os.times()
+        return t.user + t.system
+
+    def __enter__(self):
+        self._busy0, self._own0 = self._busy(), self._own()
+        self._start = time.perf_counter()
+        return self
+
+    def __exit__(self, *exc):
+        self.seconds = time.perf_counter() - self._start
+        busy1, own1 = self._busy(), self._own()
+        if self._busy0 is None or busy1 is None or self.seconds <= 0:
+            self.foreign = 0.0
+        else:
+            other = (busy1 - self._busy0) - (own1 - self._own0)
+            self.foreign = max(0.0, other / (self.seconds * (os.cpu_count() or 1)))
+        return False
 
 
 def log(message):
@@ -157,8 +202,9 @@ def prepare_scene(source, work_dir):
 
 # --------------------------------------------------------------------------- gibake
 
-def gibake_run(samples, out_dir, threads):
-    """One CLI bake in process on the loaded file.  Returns (run dict, pixels by name)."""
+def gibake_run(samples, out_dir, threads, repeats=1):
+    """CLI bakes in process on the loaded file, `repeats` times (the fastest counts: the
+    image is the same each time).  Returns (run dict, pixels by name)."""
     from gibake.addon import cli
     from gibake.core.images import read_image
 
@@ -166,18 +212,26 @@ def gibake_run(samples, out_dir, threads):
     argv = ["bake", "--uv-map", UV_MAP, "--margin", "0", "--resolution", str(RESOLUTION),
             "--samples", str(samples), "--seed", str(RUN_SEED), "--threads", str(threads),
             "--out", out_dir, "--quiet"]
-    start = time.perf_counter()
-    rc = cli.run(argv, with_scene=False)
-    wall = time.perf_counter() - start
-    if rc != 0:
-        raise RuntimeError(f"gibake exited {rc}: {' '.join(argv)}")
-    with open(os.path.join(out_dir, "report.json"), encoding="utf-8") as f:
-        report = json.load(f)
+    best = None
+    times, foreign = [], []
+    for _ in range(max(1, repeats)):
+        with CpuMeter() as meter:
+            rc = cli.run(argv, with_scene=False)
+        if rc != 0:
+            raise RuntimeError(f"gibake exited {rc}: {' '.join(argv)}")
+        times.append(meter.seconds)
+        foreign.append(meter.foreign)
+        if best is None or meter.seconds < best[0]:
+            with open(os.path.join(out_dir, "report.json"), encoding="utf-8") as f:
+                best = (meter.seconds, meter.foreign, json.load(f))
+    wall, wall_foreign, report = best
     pixels = {o["name"]: read_image(os.path.join(out_dir, o["file"])) for o in report["objects"]}
     run = {
         "method": "gibake",
         "samples": samples,
         "seconds": wall,
+        "repeat_seconds": times,
+        "foreign_cpu": wall_foreign,
         "report_seconds": report["seconds"],
         "stages": report["stages"],
         "rays": int(report["rays"]),
@@ -274,8 +328,10 @@ class RawEmbree:
     def close(self):
         self.pool.shutdown(wait=True)
 
-    def rate(self, origins, directions, distance, ray_count):
-        """Trace ray_count rays (cycling through the given pool); returns (seconds, hits)."""
+    def rate(self, origins, directions, distance, ray_count, repeats=1):
+        """Trace ray_count rays (cycling through the given pool), `repeats` times.
+
+        Returns (fastest seconds, foreign CPU share during it, all seconds)."""
         pool_size = len(origins)
         tfar = np.full(pool_size, np.float32(distance), dtype=np.float32)
         batches = [(origins[s:s + RAW_BATCH_RAYS], directions[s:s + RAW_BATCH_RAYS],
@@ -294,9 +350,13 @@ class RawEmbree:
             return int(np.count_nonzero(self.scene.run(o, d, dists=f, query="OCCLUDED") != -1))
 
         list(self.pool.map(trace, work[: self.threads]))  # warm the threads, untimed
-        start = time.perf_counter()
-        hits = sum(self.pool.map(trace, work))
-        return time.perf_counter() - start, hits
+        runs = []
+        for _ in range(max(1, repeats)):
+            with CpuMeter() as meter:
+                sum(self.pool.map(trace, work))
+            runs.append((meter.seconds, meter.foreign))
+        seconds, foreign = min(runs)
+        return seconds, foreign, [r[0] for r in runs]
 
 
 class _ProfilingTracer:
@@ -368,10 +428,10 @@ def profile_ao(geometry, surfaces, samples, distance, threads):
     tracer = Tracer(geometry.vertices, geometry.triangles, threads)
     try:
         proxy = _ProfilingTracer(tracer, totals, lock)
-        start = time.perf_counter()
-        for order, surface in enumerate(surfaces):
-            ao_module.ao_brute_force(proxy, surface, samples, distance, RUN_SEED, stream=order)
-        wall = time.perf_counter() - start
+        with CpuMeter() as meter:
+            for order, surface in enumerate(surfaces):
+                ao_module.ao_brute_force(proxy, surface, samples, distance, RUN_SEED, stream=order)
+        wall = meter.seconds
     finally:
         for name, original in patched.items():
             setattr(ao_module, name, original)
@@ -391,6 +451,7 @@ def profile_ao(geometry, surfaces, samples, distance, threads):
         "cpu_share": {k: v / items for k, v in phases.items()} if items else {},
         # CPU busy in work items / (wall × threads): < 1 means threads idle or waiting on the GIL.
         "parallel_efficiency": items / (wall * threads) if wall > 0 else 0.0,
+        "foreign_cpu": meter.foreign,
     }
 
 
@@ -438,8 +499,9 @@ def setup_cycles(target_names, threads):
     return images
 
 
-def cycles_bake(target_names, images, samples, seed):
-    """One Cycles AO bake of every target.  Returns (seconds, pixels by name)."""
+def cycles_bake(target_names, images, samples, seed, repeats=1):
+    """Cycles AO bakes of every target, `repeats` times (deterministic for a seed; the
+    fastest counts).  Returns (seconds, pixels by name, {"repeat_seconds", "foreign_cpu"})."""
     import bpy
 
     scene = bpy.context.scene
@@ -450,24 +512,26 @@ def cycles_bake(target_names, images, samples, seed):
     for obj in view_layer.objects:
         obj.select_set(obj.name in images)
     view_layer.objects.active = bpy.data.objects[target_names[0]]
-    start = time.perf_counter()
-    with quiet_stdout():
-        result = bpy.ops.object.bake(type="AO", margin=0, use_clear=True, uv_layer=UV_MAP,
-                                     target="IMAGE_TEXTURES")
-    seconds = time.perf_counter() - start
-    if "FINISHED" not in result:
-        raise RuntimeError(f"Cycles bake returned {result}")
+    runs = []
+    for _ in range(max(1, repeats)):
+        with CpuMeter() as meter, quiet_stdout():
+            result = bpy.ops.object.bake(type="AO", margin=0, use_clear=True, uv_layer=UV_MAP,
+                                         target="IMAGE_TEXTURES")
+        if "FINISHED" not in result:
+            raise RuntimeError(f"Cycles bake returned {result}")
+        runs.append((meter.seconds, meter.foreign))
+    seconds, foreign = min(runs)
     pixels = {}
     for name, image in images.items():
         buffer = np.empty(RESOLUTION * RESOLUTION * 4, dtype=np.float32)
         image.pixels.foreach_get(buffer)
         pixels[name] = buffer.reshape(RESOLUTION, RESOLUTION, 4)  # row 0 = v = 0, as gibake
-    return seconds, pixels
+    return seconds, pixels, {"repeat_seconds": [r[0] for r in runs], "foreign_cpu": foreign}
 
 
 # --------------------------------------------------------------------------- one scene
 
-def bench_scene(name, work_dir, samples_list, reference_samples, threads):
+def bench_scene(name, work_dir, samples_list, reference_samples, threads, repeats):
     import bpy
 
     from gibake.addon.cli import scene_ao_distance
@@ -483,7 +547,7 @@ def bench_scene(name, work_dir, samples_list, reference_samples, threads):
     gibake_run(1, out, threads)
     gibake_runs, gibake_pixels = [], {}
     for s in samples_list:
-        run, pixels = gibake_run(s, out, threads)
+        run, pixels = gibake_run(s, out, threads, repeats)
         gibake_runs.append(run)
         gibake_pixels[s] = pixels
         log(f"{name}: gibake {s:5d} spp  {run['seconds']:7.3f} s  {run['rays'] / 1e6:7.2f} Mrays")
@@ -495,8 +559,10 @@ def bench_scene(name, work_dir, samples_list, reference_samples, threads):
     try:
         for run in gibake_runs:
             o, d = raw_ray_pool(surfaces, run["samples"], rng)
-            seconds, hits = raw.rate(o, d, run["ao_distance"], run["rays"])
+            seconds, foreign, all_seconds = raw.rate(o, d, run["ao_distance"], run["rays"], repeats)
             run["raw_embree_seconds"] = seconds
+            run["raw_embree_repeat_seconds"] = all_seconds
+            run["raw_embree_foreign_cpu"] = foreign
             run["raw_embree_rays_per_second"] = run["rays"] / seconds
             run["raw_fraction"] = run["rays_per_second"] / run["raw_embree_rays_per_second"]
             run["raw_fraction_trace_stage"] = run["trace_rays_per_second"] / run["raw_embree_rays_per_second"]
@@ -514,14 +580,19 @@ def bench_scene(name, work_dir, samples_list, reference_samples, threads):
     images = setup_cycles(targets, threads)
     cycles_bake(targets, images, 1, RUN_SEED)
     cycles_runs, cycles_pixels = [], {}
+    per_sample = None
     for s in samples_list:
-        seconds, pixels = cycles_bake(targets, images, s, RUN_SEED)
-        cycles_runs.append({"method": "cycles", "samples": s, "seconds": seconds})
+        # Repeat only the runs that are cheap (from the rate of the previous run).
+        expected = per_sample * s if per_sample else 0.0
+        reps = repeats if expected * repeats < CYCLES_REPEAT_BUDGET else 1
+        seconds, pixels, info = cycles_bake(targets, images, s, RUN_SEED, reps)
+        per_sample = seconds / s
+        cycles_runs.append({"method": "cycles", "samples": s, "seconds": seconds, **info})
         cycles_pixels[s] = pixels
         log(f"{name}: cycles {s:5d} spp  {seconds:7.3f} s")
     halves, ref_seconds = [], []
     for seed in REFERENCE_SEEDS:
-        seconds, pixels = cycles_bake(targets, images, reference_samples, seed)
+        seconds, pixels, _ = cycles_bake(targets, images, reference_samples, seed)
         halves.append(pixels)
         ref_seconds.append(seconds)
         log(f"{name}: reference half seed {seed}: {reference_samples} spp  {seconds:7.3f} s")
@@ -552,12 +623,40 @@ def bench_scene(name, work_dir, samples_list, reference_samples, threads):
         run["rays_estimated"] = True
         run["rays_per_second"] = run["rays"] / run["seconds"]
 
+    # Where the error comes from: per object, at the highest sample count, and the texels
+    # where gibake disagrees with the reference far beyond noise (bias, not variance).
+    top = samples_list[-1]
+    g_top = stacked(gibake_pixels[top], targets)[0]
+    c_top = stacked(cycles_pixels[top], targets)[0]
+    owner = np.repeat(np.arange(len(targets)), RESOLUTION * RESOLUTION)
+    outlier = mask & (np.abs(g_top - ref) > OUTLIER_ERROR)
+    per_object = {}
+    for i, target in enumerate(targets):
+        m = mask & (owner == i)
+        if not m.any():
+            continue
+        per_object[target] = {
+            "texels": int(m.sum()),
+            "gibake_rmse": errors(g_top, ref, m)[0],
+            "cycles_rmse": errors(c_top, ref, m)[0],
+            "gibake_bias": float(np.mean(g_top[m].astype(np.float64) - ref[m])),
+            "gibake_outliers": int(np.count_nonzero(outlier & m)),
+            "cycles_outliers": int(np.count_nonzero(m & (np.abs(c_top - ref) > OUTLIER_ERROR))),
+        }
+    clean = mask & ~outlier
+    for run in gibake_runs:
+        run["rmse_clean"], run["relmse_clean"] = errors(stacked(gibake_pixels[run["samples"]], targets)[0], ref, clean)
+    for run in cycles_runs:
+        run["rmse_clean"], run["relmse_clean"] = errors(stacked(cycles_pixels[run["samples"]], targets)[0], ref, clean)
+
     # Speed-up at equal error: Cycles' time at gibake's error on Cycles' log–log curve.
+    # Also at equal samples (throughput), and on the texels without gibake's outliers.
     c_times = [r["seconds"] for r in cycles_runs]
     speedups = []
-    for run in gibake_runs:
-        entry = {"samples": run["samples"], "gibake_seconds": run["seconds"]}
-        for metric in ("rmse", "relmse"):
+    for run, c_run in zip(gibake_runs, cycles_runs):
+        entry = {"samples": run["samples"], "gibake_seconds": run["seconds"],
+                 "speedup_equal_samples": c_run["seconds"] / run["seconds"]}
+        for metric in ("rmse", "relmse", "rmse_clean"):
             t, extrapolated = time_at_error(c_times, [r[metric] for r in cycles_runs], run[metric])
             entry[f"cycles_seconds_at_equal_{metric}"] = t
             entry[f"speedup_{metric}"] = t / run["seconds"]
@@ -568,7 +667,9 @@ def bench_scene(name, work_dir, samples_list, reference_samples, threads):
         "targets": targets,
         "ao_distance": distance,
         "triangles": int(geometry.triangle_count),
-        "texels": {"gibake": gibake_covered, "cycles": cycles_covered, "compared": int(np.count_nonzero(mask))},
+        "texels": {"gibake": gibake_covered, "cycles": cycles_covered, "compared": int(np.count_nonzero(mask)),
+                   "gibake_outliers": int(np.count_nonzero(outlier))},
+        "per_object_at_top_samples": {"samples": top, "outlier_threshold": OUTLIER_ERROR, "objects": per_object},
         "reference": {
             "samples_per_half": reference_samples,
             "seeds": list(REFERENCE_SEEDS),
@@ -586,7 +687,8 @@ def bench_scene(name, work_dir, samples_list, reference_samples, threads):
 # --------------------------------------------------------------------------- reporting
 
 def print_table(results):
-    header = f"{'scene':<10} {'method':<7} {'samples':>7} {'seconds':>9} {'Mrays/s':>9} {'RMSE':>9} {'relMSE':>10}"
+    header = (f"{'scene':<10} {'method':<7} {'samples':>7} {'seconds':>9} {'Mrays/s':>9} {'RMSE':>9} "
+              f"{'relMSE':>10} {'other CPU':>9}")
     print(header)
     print("-" * len(header))
     for scene, data in results["scenes"].items():
@@ -594,35 +696,54 @@ def print_table(results):
             rate = run["rays_per_second"] / 1e6
             mark = "~" if run.get("rays_estimated") else " "
             print(f"{scene:<10} {run['method']:<7} {run['samples']:>7d} {run['seconds']:>9.3f} "
-                  f"{mark}{rate:>8.2f} {run['rmse']:>9.5f} {run['relmse']:>10.3e}")
+                  f"{mark}{rate:>8.2f} {run['rmse']:>9.5f} {run['relmse']:>10.3e} {run['foreign_cpu'] * 100:>8.0f}%")
         ref = data["reference"]
         print(f"{scene:<10} {'ref':<7} {ref['effective_samples']:>7d} {sum(ref['seconds']):>9.3f} "
               f"{'':>9} {ref['noise_rmse']:>9.5f} {ref['noise_relmse']:>10.3e}  (reference noise floor)")
-    print("(~ Cycles rays/s estimated as samples × covered texels / seconds)")
+    print("(~ Cycles rays/s estimated as samples × covered texels / seconds; other CPU: share of the "
+          "machine other processes used during the fastest repeat)")
     print()
-    print(f"{'scene':<10} {'samples':>7} {'gibake Mray/s':>13} {'raw embreex':>11} {'fraction':>9} "
-          f"{'trace-stage':>11} {'speed-up@RMSE':>13} {'speed-up@relMSE':>15}")
+    print(f"{'scene':<10} {'samples':>7} {'gibake Mray/s':>13} {'raw embreex':>11} {'of raw':>7} "
+          f"{'trace-stage':>11} {'@RMSE':>8} {'@relMSE':>8} {'@samples':>8} {'@RMSE-clean':>11}")
     for scene, data in results["scenes"].items():
         runs = [r for r in data["runs"] if r["method"] == "gibake"]
         for run, sp in zip(runs, data["speedup"]):
-            ex_r = "*" if sp["extrapolated_rmse"] else " "
-            ex_m = "*" if sp["extrapolated_relmse"] else " "
+            def fmt(key, width):
+                star = "*" if sp.get(f"extrapolated_{key}") else " "
+                return f"{sp[f'speedup_{key}']:>{width - 2}.2f}×{star}"
             print(f"{scene:<10} {run['samples']:>7d} {run['rays_per_second'] / 1e6:>13.2f} "
-                  f"{run['raw_embree_rays_per_second'] / 1e6:>11.2f} {run['raw_fraction'] * 100:>8.1f}% "
-                  f"{run['raw_fraction_trace_stage'] * 100:>10.1f}% {sp['speedup_rmse']:>12.2f}×{ex_r}"
-                  f"{sp['speedup_relmse']:>14.2f}×{ex_m}")
-    print("(* extrapolated beyond Cycles' measured error range; trace-stage: rays / gibake's 'trace' stage seconds)")
+                  f"{run['raw_embree_rays_per_second'] / 1e6:>11.2f} {run['raw_fraction'] * 100:>6.1f}% "
+                  f"{run['raw_fraction_trace_stage'] * 100:>10.1f}% {fmt('rmse', 8)} {fmt('relmse', 8)} "
+                  f"{sp['speedup_equal_samples']:>7.2f}× {fmt('rmse_clean', 11)}")
+    print("(speed-up vs Cycles: @RMSE/@relMSE at equal error, @samples at equal samples, @RMSE-clean at equal "
+          f"RMSE without the texels where gibake is off by > {OUTLIER_ERROR}; * extrapolated beyond Cycles' "
+          "measured range; trace-stage: rays / gibake's 'trace' stage seconds)")
     print()
-    s = results["summary"]
-    print(f"gibake rays/s vs raw embreex (runs ≥ 256 spp, end to end): {s['raw_fraction_min'] * 100:.1f}% min, "
-          f"{s['raw_fraction_mean'] * 100:.1f}% mean  (target ≥ {TARGET_RAW_FRACTION * 100:.0f}%)")
-    print(f"speed-up vs Cycles at equal RMSE: {s['speedup_rmse_geomean']:.2f}× geometric mean, "
-          f"{s['speedup_rmse_min']:.2f}× min  (target ≥ {TARGET_SPEEDUP:.0f}×)")
+    for scene, data in results["scenes"].items():
+        objs = data["per_object_at_top_samples"]
+        print(f"{scene}: per object at {objs['samples']} spp (RMSE gibake / Cycles, gibake outlier texels): "
+              + ", ".join(f"{k} {v['gibake_rmse']:.4f}/{v['cycles_rmse']:.4f} ({v['gibake_outliers']})"
+                          for k, v in objs["objects"].items()))
     for scene, data in results["scenes"].items():
         p = data["profile"]
         print(f"{scene}: ao_brute_force at {p['samples']} spp: {p['rays_per_second'] / 1e6:.2f} Mrays/s; CPU share "
               + ", ".join(f"{k} {v * 100:.1f}%" for k, v in p["cpu_share"].items())
               + f"; parallel efficiency {p['parallel_efficiency'] * 100:.0f}%")
+    print()
+    s = results["summary"]
+    ok = lambda good: "MET" if good else "NOT MET"  # noqa: E731
+    print(f"gibake rays/s vs raw embreex (runs ≥ 256 spp, end to end): {s['raw_fraction_min'] * 100:.1f}% min, "
+          f"{s['raw_fraction_mean'] * 100:.1f}% mean; target ≥ {TARGET_RAW_FRACTION * 100:.0f}%: "
+          f"{ok(s['raw_fraction_min'] >= TARGET_RAW_FRACTION)}")
+    print(f"speed-up vs Cycles at equal RMSE: {s['speedup_rmse_geomean']:.2f}× geometric mean, "
+          f"{s['speedup_rmse_min']:.2f}× min; target ≥ {TARGET_SPEEDUP:.0f}×: {ok(s['speedup_rmse_min'] >= TARGET_SPEEDUP)}")
+    print(f"  at equal relMSE {s['speedup_relmse_geomean']:.2f}× geomean ({s['speedup_relmse_min']:.2f}× min); "
+          f"at equal samples {s['speedup_equal_samples_geomean']:.2f}× geomean; "
+          f"at equal RMSE without outliers {s['speedup_rmse_clean_geomean']:.2f}× geomean "
+          f"({s['speedup_rmse_clean_min']:.2f}× min)")
+    if s["max_foreign_cpu"] > 0.1:
+        print(f"warning: other processes used up to {s['max_foreign_cpu'] * 100:.0f}% of the CPU during a timed "
+              "run; timings are pessimistic (rerun on an idle machine)")
 
 
 def plot(results, path):
@@ -666,27 +787,47 @@ def plot(results, path):
 
 
 def summarize(results):
-    fractions, speed_rmse, speed_rel = [], [], []
+    fractions, speed = [], {k: [] for k in ("rmse", "relmse", "rmse_clean", "equal_samples")}
+    foreign = [0.0]
     for data in results["scenes"].values():
         for run in data["runs"]:
+            foreign.append(run.get("foreign_cpu", 0.0))
             if run["method"] == "gibake" and run["samples"] >= 256:
                 fractions.append(run["raw_fraction"])
         for sp in data["speedup"]:
-            speed_rmse.append(sp["speedup_rmse"])
-            speed_rel.append(sp["speedup_relmse"])
+            for key in speed:
+                speed[key].append(sp[f"speedup_{key}"])
     if not fractions:
         fractions = [r["raw_fraction"] for d in results["scenes"].values() for r in d["runs"] if r["method"] == "gibake"]
     geo = lambda v: float(math.exp(np.mean(np.log(v))))  # noqa: E731
-    return {
+    summary = {
         "raw_fraction_min": float(min(fractions)),
         "raw_fraction_mean": float(np.mean(fractions)),
         "raw_fraction_target": TARGET_RAW_FRACTION,
-        "speedup_rmse_geomean": geo(speed_rmse),
-        "speedup_rmse_min": float(min(speed_rmse)),
-        "speedup_relmse_geomean": geo(speed_rel),
-        "speedup_relmse_min": float(min(speed_rel)),
         "speedup_target": TARGET_SPEEDUP,
+        "max_foreign_cpu": float(max(foreign)),
     }
+    for key, values in speed.items():
+        summary[f"speedup_{key}_geomean"] = geo(values)
+        summary[f"speedup_{key}_min"] = float(min(values))
+    summary["raw_fraction_met"] = summary["raw_fraction_min"] >= TARGET_RAW_FRACTION
+    summary["speedup_met"] = summary["speedup_rmse_min"] >= TARGET_SPEEDUP
+    return summary
+
+
+def _source_state():
+    """The commit and whether core/ or addon/ had uncommitted changes (read-only git)."""
+    import subprocess
+
+    def git(*args):
+        try:
+            return subprocess.run(["git", "-C", ROOT, *args], capture_output=True, text=True,
+                                  timeout=20).stdout.strip()
+        except (OSError, subprocess.SubprocessError):
+            return ""
+
+    return {"commit": git("rev-parse", "HEAD"),
+            "uncommitted": git("status", "--porcelain", "--", "core", "addon").splitlines()}
 
 
 def main(argv=None):
@@ -697,6 +838,8 @@ def main(argv=None):
     parser.add_argument("--reference-samples", type=int, default=REFERENCE_SAMPLES,
                         help="Cycles samples of each of the two reference halves (default: %(default)s)")
     parser.add_argument("--threads", type=int, default=0, help="threads for both bakers (default: all cores)")
+    parser.add_argument("--repeats", type=int, default=REPEATS,
+                        help="timed repetitions per run, fastest counts (default: %(default)s)")
     parser.add_argument("--keep-temp", action="store_true", help="keep the temporary .blend copies and images")
     args = parser.parse_args(argv)
 
@@ -722,7 +865,9 @@ def main(argv=None):
             "uv_map": UV_MAP,
             "unwrap_padding": UNWRAP_PADDING,
             "profile_samples": PROFILE_SAMPLES,
+            "repeats": max(1, args.repeats),
         },
+        "gibake_source": _source_state(),
         "machine": {
             "cpu_count": os.cpu_count(),
             "platform": platform.platform(),
@@ -736,7 +881,8 @@ def main(argv=None):
         for name in args.scenes:
             scene_dir = os.path.join(work_root, name)
             os.makedirs(scene_dir, exist_ok=True)
-            results["scenes"][name] = bench_scene(name, scene_dir, samples_list, args.reference_samples, threads)
+            results["scenes"][name] = bench_scene(name, scene_dir, samples_list, args.reference_samples, threads,
+                                                   max(1, args.repeats))
     finally:
         if args.keep_temp:
             log(f"temporary files kept in {work_root}")

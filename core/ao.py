@@ -21,6 +21,9 @@ from .sampling import stratified_cosine_directions
 TEXELS_PER_WORK_ITEM = 2048
 # Shading and face normals closer than this cosine (0.26°) count as the same direction.
 FLAT_COSINE = np.float32(1.0 - 1e-5)
+# Rays per yielded step: about 0.05–0.2 s on two cores, so a UI driving the steps stays
+# responsive and a cancel lands quickly.
+GROUP_RAYS = 2_000_000
 
 
 def work_item_rng(seed: int, stream: int, item: int):
@@ -29,16 +32,28 @@ def work_item_rng(seed: int, stream: int, item: int):
 
 
 def ao_brute_force(tracer, surface, samples: int, distance: float, seed: int = 0,
-                   stream: int = 0, contact_tracer=None, progress=None, should_stop=None):
-    """AO per texel by tracing `samples` stratified cosine rays each.
+                   stream: int = 0, contact_tracer=None, should_stop=None):
+    """AO per texel: runs `ao_brute_force_steps` to the end and returns its (k,) AO."""
+    steps = ao_brute_force_steps(tracer, surface, samples, distance, seed, stream, contact_tracer, should_stop)
+    while True:
+        try:
+            next(steps)
+        except StopIteration as done:
+            return done.value
+
+
+def ao_brute_force_steps(tracer, surface, samples: int, distance: float, seed: int = 0,
+                         stream: int = 0, contact_tracer=None, should_stop=None):
+    """AO per texel by tracing `samples` stratified cosine rays each, as steps.
+
+    A generator: yields the fraction done after each group of work items (one group is
+    ~1 M rays, a fraction of a second) and returns the (k,) float32 AO in [0, 1].
 
     tracer: core.tracer.Tracer over every occluder.
     surface: core.texels.TexelSurface with k texels.
     contact_tracer: Tracer over the *other* objects near this one, used to find texels that
         lie on another surface (see core.contact); None skips the test.
-    progress: callable(fraction) called after each work item, from the calling thread.
-    should_stop: callable() → bool, checked between work items.
-    Returns (k,) float32 AO in [0, 1].
+    should_stop: callable() → bool, checked between work items (raises BakeCancelled).
     """
     count = len(surface.positions)
     ao = np.ones(count, dtype=np.float32)
@@ -77,7 +92,7 @@ def ao_brute_force(tracer, surface, samples: int, distance: float, seed: int = 0
     done = 0
     # Submit in groups so progress and the stop flag are checked often, yet both threads
     # always have work.
-    group = max(1, tracer.threads * 2)
+    group = max(tracer.threads, (GROUP_RAYS // (TEXELS_PER_WORK_ITEM * max(1, samples))) // tracer.threads * tracer.threads)
     for first in range(0, len(items), group):
         if should_stop is not None and should_stop():
             raise BakeCancelled("bake cancelled")
@@ -87,8 +102,7 @@ def ao_brute_force(tracer, surface, samples: int, distance: float, seed: int = 0
                 raise BakeCancelled("bake cancelled")
             ao[items[index]] = value
         done += len(indices)
-        if progress is not None:
-            progress(done / len(items))
+        yield done / len(items)
 
     if contact_tracer is not None:
         touching = contact_mask(contact_tracer, surface)

@@ -16,7 +16,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from . import memory
-from .ao import ao_brute_force
+from .ao import ao_brute_force_steps
 from .contact import overlapping_instances
 from .dilate import dilate
 from .errors import BakeCancelled, BakeInputError
@@ -47,12 +47,7 @@ class BakeSettings:
             raise BakeInputError(f"lighting '{self.lighting}' is not available (choose from {', '.join(LIGHTING_MODES)})")
         if self.method not in METHODS:
             raise BakeInputError(f"method '{self.method}' is not available (choose from {', '.join(METHODS)})")
-        if int(self.resolution) < 1:
-            raise BakeInputError(f"resolution must be at least 1 texel (got {self.resolution})")
-        if int(self.resolution) > memory.MAX_RESOLUTION:
-            raise BakeInputError(
-                f"resolution {self.resolution} is above the maximum of {memory.MAX_RESOLUTION} texels per side"
-            )
+        check_resolution(self.resolution)
         if int(self.samples) < 1:
             raise BakeInputError(f"samples must be at least 1 (got {self.samples})")
         if not np.isfinite(self.ao_distance) or self.ao_distance < 0:
@@ -107,29 +102,48 @@ class BakeResult:
     log: BakeLog = field(default_factory=BakeLog)
 
 
-def check_memory(settings: BakeSettings, target_count: int):
-    """Refuse a bake whose estimated peak exceeds the memory available now."""
-    need = memory.estimate_bake_bytes(settings.resolution)
+def check_memory(resolution: int):
+    """Refuse a bake whose estimated peak exceeds the memory available now.
+
+    Objects are baked one after the other and only their images are kept, so the peak is
+    that of the largest one.
+    """
+    need = memory.estimate_bake_bytes(resolution)
     have = memory.available_memory_bytes()
     if need > have:
         raise BakeInputError(
-            f"resolution {settings.resolution} needs about {need / 2**30:.1f} GiB per object, "
+            f"resolution {resolution} needs about {need / 2**30:.1f} GiB per object, "
             f"but only {have / 2**30:.1f} GiB of memory is available"
         )
 
 
+def check_resolution(resolution, name=None):
+    where = f"object '{name}': " if name else ""
+    if int(resolution) < 1:
+        raise BakeInputError(f"{where}resolution must be at least 1 texel (got {resolution})")
+    if int(resolution) > memory.MAX_RESOLUTION:
+        raise BakeInputError(
+            f"{where}resolution {resolution} is above the maximum of {memory.MAX_RESOLUTION} texels per side"
+        )
+
+
 def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeResult,
-               should_stop=None, cache_dir=None):
+               should_stop=None, cache_dir=None, resolutions=None):
     """Bake every target; yields (fraction in [0, 1], message) between units of work.
 
     geometry: core.geometry.SceneGeometry; target_indices: instance indices to bake.
+    resolutions: optional {instance index: texels per side} overriding settings.resolution.
     Fills `result.lightmaps` in target order.  Raises BakeCancelled when should_stop()
     turns True, BakeInputError for targets that cannot be baked.
     """
     settings.validate()
-    check_memory(settings, len(target_indices))
+    resolutions = dict(resolutions or {})
+    for index in target_indices:
+        resolutions.setdefault(index, int(settings.resolution))
+        check_resolution(resolutions[index], geometry.instances[index].name)
+    if target_indices:
+        check_memory(max(resolutions[i] for i in target_indices))
     timer = result.timer
-    res = int(settings.resolution)
 
     def stop_check():
         if should_stop is not None and should_stop():
@@ -140,6 +154,7 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
     for order, index in enumerate(target_indices):
         stop_check()
         inst = geometry.instances[index]
+        res = resolutions[index]
         kept = geometry.kept_local_triangles[index]
         lightmap = TargetLightmap(name=inst.name, instance_index=index, resolution=res, covered_texels=0)
         corner_uvs = inst.corner_uvs
@@ -167,6 +182,7 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
         for order, (lightmap, texels) in enumerate(prepared):
             stop_check()
             index = lightmap.instance_index
+            res = lightmap.resolution
             start, _ = geometry.instance_triangle_ranges[index]
             with timer.stage("texels"):
                 surface = texel_surface(texels, geometry, start)
@@ -178,18 +194,21 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
                         geometry.triangles[slice(*geometry.instance_triangle_ranges[o])] for o in others
                     ])
                     contact_tracer = Tracer(geometry.vertices, tri, 1)
-            progress_box = [0.0]
-
-            def progress(fraction, box=progress_box):
-                box[0] = fraction
-
-            yield (done_work / total_work, f"tracing {lightmap.name}")
+            message = f"tracing {lightmap.name}"
+            yield (done_work / total_work, message)
+            steps = ao_brute_force_steps(
+                tracer, surface, settings.samples, settings.ao_distance, settings.seed,
+                stream=order, contact_tracer=contact_tracer, should_stop=should_stop,
+            )
+            while True:
+                with timer.stage("trace"):
+                    try:
+                        fraction = next(steps)
+                    except StopIteration as finished:
+                        ao = finished.value
+                        break
+                yield ((done_work + fraction * texels.count) / total_work, message)
             with timer.stage("trace"):
-                ao = ao_brute_force(
-                    tracer, surface, settings.samples, settings.ao_distance, settings.seed,
-                    stream=order, contact_tracer=contact_tracer, progress=progress,
-                    should_stop=should_stop,
-                )
                 if contact_tracer is not None:
                     result.rays += contact_tracer.rays_traced
                     contact_tracer.close()
@@ -213,10 +232,11 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
         tracer.close()
 
 
-def bake(geometry, target_indices, settings: BakeSettings, should_stop=None, cache_dir=None) -> BakeResult:
+def bake(geometry, target_indices, settings: BakeSettings, should_stop=None, cache_dir=None,
+         resolutions=None) -> BakeResult:
     """Run `bake_steps` to the end; returns the BakeResult."""
     result = BakeResult()
-    for _ in bake_steps(geometry, target_indices, settings, result, should_stop, cache_dir):
+    for _ in bake_steps(geometry, target_indices, settings, result, should_stop, cache_dir, resolutions):
         pass
     return result
 

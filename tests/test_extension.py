@@ -1,0 +1,170 @@
+"""The Blender extension through the bpy module: operator, images, materials, remove, cancel."""
+
+import os
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+import gibake  # noqa: E402
+
+import blend_builders  # noqa: E402
+
+
+@pytest.fixture
+def registered():
+    gibake.register()
+    yield
+    gibake.unregister()
+
+
+def tree_signature(material):
+    """Everything about a node tree that a restore must bring back."""
+    if material is None or material.node_tree is None:
+        return (material.name if material else None, material.use_nodes if material else None)
+    tree = material.node_tree
+    nodes = []
+    for node in sorted(tree.nodes, key=lambda n: n.name):
+        inputs = []
+        for socket in node.inputs:
+            value = getattr(socket, "default_value", None)
+            try:
+                value = tuple(value)
+            except TypeError:
+                pass
+            inputs.append((socket.identifier, value))
+        nodes.append((node.name, node.bl_idname, tuple(node.location), node.parent.name if node.parent else None,
+                      tuple(inputs)))
+    links = sorted((l.from_node.name, l.from_socket.identifier, l.to_node.name, l.to_socket.identifier)
+                   for l in tree.links)
+    return (material.name, material.use_nodes, tuple(nodes), tuple(links))
+
+
+def scene_signature():
+    return {
+        "materials": sorted(tree_signature(m) for m in bpy.data.materials),
+        "slots": {o.name: [(s.link, s.material.name if s.material else None) for s in o.material_slots]
+                  for o in bpy.data.objects},
+        "images": sorted(i.name for i in bpy.data.images),
+        "uv_maps": {m.name: list(m.uv_layers.keys()) for m in bpy.data.meshes},
+    }
+
+
+def build_scene():
+    blend_builders.box_on_floor_scene()
+    shared = bpy.data.materials.new("Shared")
+    shared.use_nodes = True
+    tex = shared.node_tree.nodes.new("ShaderNodeTexChecker")
+    shared.node_tree.links.new(tex.outputs["Color"], shared.node_tree.nodes["Principled BSDF"].inputs["Base Color"])
+    bpy.data.objects["Cube"].data.materials.append(shared)
+    bpy.data.objects["Ball"].data.materials.append(shared)
+    plain = bpy.data.materials.new("Plain")
+    plain.use_nodes = True
+    bpy.data.objects["Floor"].data.materials.append(plain)
+    # A linked duplicate of the cube: a multi-user mesh.
+    twin = bpy.data.objects.new("CubeTwin", bpy.data.objects["Cube"].data)
+    twin.location = (1.5, 1.2, 0.5)
+    bpy.context.scene.collection.objects.link(twin)
+    # An object with no material at all.
+    blend_builders.add_mesh("cube", "Bare", size=0.5, location=(-1.2, -1.2, 0.25))
+    scene = bpy.context.scene
+    scene.gibake.resolution = 32
+    scene.gibake.samples = 16
+    return scene
+
+
+def test_bake_operator_images_materials_and_remove(registered, tmp_path):
+    scene = build_scene()
+    bpy.ops.wm.save_as_mainfile(filepath=str(tmp_path / "scene.blend"))
+    before = scene_signature()
+    assert bpy.ops.gibake.bake() == {"FINISHED"}
+
+    names = ["Ball", "Bare", "Cube", "CubeTwin", "Floor"]
+    for name in names:
+        image = bpy.data.images[f"{name}_gibake_ao"]
+        assert image.size[0] == 32
+        path = bpy.path.abspath(image.filepath)
+        assert os.path.dirname(path) == str(tmp_path / "gibake") and os.path.exists(path)
+        pixels = np.empty(32 * 32 * 4, np.float32)
+        image.pixels.foreach_get(pixels)
+        assert pixels.reshape(-1, 4)[:, 3].max() == 1.0 and np.all(np.isfinite(pixels))
+    # Each object shows its own lightmap through its own material (copies for shared ones).
+    shown = {}
+    for name in names:
+        obj = bpy.data.objects[name]
+        for slot in obj.material_slots:
+            frame = slot.material.node_tree.nodes["GIBake"]
+            images = [n.image.name for n in slot.material.node_tree.nodes
+                      if n.type == "TEX_IMAGE" and n.parent == frame]
+            shown.setdefault(name, set()).update(images)
+    assert shown == {name: {f"{name}_gibake_ao"} for name in names}
+    cube_tree = bpy.data.objects["Cube"].material_slots[0].material.node_tree
+    base = cube_tree.nodes["Principled BSDF"].inputs["Base Color"]
+    assert base.links[0].from_node.type == "MIX" and base.links[0].from_node.blend_type == "MULTIPLY"
+    assert "GIBake" in bpy.data.objects["Cube"].data.uv_layers
+
+    # Re-baking replaces, never duplicates.
+    assert bpy.ops.gibake.bake() == {"FINISHED"}
+    assert len([i for i in bpy.data.images if i.name.startswith("Cube_gibake_ao")]) == 1
+    assert len([n for n in cube_tree.nodes if n.type == "FRAME"]) == 1
+
+    assert bpy.ops.gibake.remove_lightmaps() == {"FINISHED"}
+    after = scene_signature()
+    assert after["materials"] == before["materials"]
+    assert after["slots"] == before["slots"]
+    assert after["images"] == before["images"]
+
+
+def test_cancel_mid_bake_leaves_scene_unchanged(registered, tmp_path):
+    from gibake.addon.operators import make_job
+
+    scene = build_scene()
+    scene.gibake.samples = 256
+    before = scene_signature()
+    job = make_job(bpy.context)
+    steps = job.steps()
+    next(steps)
+    next(steps)
+    steps.close()
+    assert scene_signature() == before
+
+
+def test_presets_set_numbers_and_settings_are_scriptable(registered):
+    scene = build_scene()
+    bpy.ops.gibake.apply_preset(preset="DRAFT")
+    assert (scene.gibake.samples, scene.gibake.resolution) == (32, 128)
+    scene.gibake.lighting = "AO"
+    scene.gibake.method = "BRUTE"
+    with pytest.raises(TypeError):
+        scene.gibake.lighting = "NOPE"
+
+
+def test_texel_density_and_object_override(registered):
+    from gibake.addon.apply import resolution_by_density
+
+    scene = build_scene()
+    floor = bpy.data.objects["Floor"]  # 4 m × 4 m: sqrt(16) = 4 m per side
+    assert resolution_by_density(floor, 32.0, 16, 4096) == 128
+    assert resolution_by_density(floor, 1000.0, 16, 1024) == 1024
+    floor.gibake.override_resolution = True
+    floor.gibake.resolution = 16
+    bpy.data.objects["Ball"].gibake.include = False
+    assert bpy.ops.gibake.bake() == {"FINISHED"}
+    assert bpy.data.images["Floor_gibake_ao"].size[0] == 16
+    assert "Ball_gibake_ao" not in bpy.data.images
+
+
+def test_unsaved_file_packs_images(registered):
+    scene = build_scene()
+    assert not bpy.data.filepath
+    assert bpy.ops.gibake.bake() == {"FINISHED"}
+    assert bpy.data.images["Cube_gibake_ao"].packed_file is not None
+
+
+def test_register_twice():
+    for _ in range(2):
+        gibake.register()
+        assert hasattr(bpy.types.Scene, "gibake")
+        gibake.unregister()
+        assert not hasattr(bpy.types.Scene, "gibake")
