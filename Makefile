@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 SAMPLE ?= sample_blends/courtyard.blend
 BAKE_ARGS ?= --lighting ao --method brute --resolution 128 --samples 64
 
-.PHONY: bake test test-all bench setup clean
+.PHONY: bake test test-all bench extension setup clean
 
 setup: $(STAMP)
 
@@ -35,5 +35,8 @@ test-all: $(STAMP)
 bench: $(STAMP)
 	$(PY) -m gibake.bench.ao_bench --out bench/results
 
+extension: $(STAMP)
+	$(PY) tools/build_extension.py
+
 clean:
-	rm -rf out bench/results
+	rm -rf out bench/results dist

@@ -1,0 +1,80 @@
+"""The extension as users get it: validate and build the zip, install it into a clean
+Blender user folder through the bpy module, enable it and bake with it."""
+
+import glob
+import os
+import subprocess
+import sys
+import textwrap
+
+import pytest
+
+pytest.importorskip("bpy")
+
+ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
+
+INSTALL_AND_BAKE = textwrap.dedent('''
+    import sys, numpy as np, bpy
+    zip_path, out = sys.argv[1], sys.argv[2]
+    assert bpy.ops.extensions.package_install_files(
+        filepath=zip_path, repo="user_default", enable_on_install=True) == {"FINISHED"}
+    assert "bl_ext.user_default.gibake" in bpy.context.preferences.addons
+    import bl_ext.user_default.gibake as installed
+    assert installed.__file__.startswith(bpy.utils.user_resource("EXTENSIONS"))
+    # The bpy module starts with the default scene: a cube, a camera and a light.
+    bpy.ops.mesh.primitive_plane_add(size=6, location=(0, 0, -1))
+    scene = bpy.context.scene
+    scene.gibake.resolution = 32
+    scene.gibake.samples = 16
+    scene.gibake.output_dir = out
+    assert bpy.ops.gibake.bake() == {"FINISHED"}
+    image = bpy.data.images["Cube_gibake_ao"]
+    pixels = np.empty(32 * 32 * 4, np.float32)
+    image.pixels.foreach_get(pixels)
+    assert pixels[3::4].max() == 1.0
+    nodes = bpy.data.objects["Cube"].material_slots[0].material.node_tree.nodes
+    assert "GIBake" in nodes
+    assert bpy.ops.gibake.remove_lightmaps() == {"FINISHED"}
+    assert "GIBake" not in nodes
+    # Disable and enable again: unregister and register run twice without errors.
+    import addon_utils
+    for _ in range(2):
+        addon_utils.disable("bl_ext.user_default.gibake")
+        assert not hasattr(bpy.types.Scene, "gibake")
+        addon_utils.enable("bl_ext.user_default.gibake")
+        assert hasattr(bpy.types.Scene, "gibake")
+    print("INSTALLED-OK")
+''')
+
+
+@pytest.fixture(scope="module")
+def built_zips():
+    done = subprocess.run([sys.executable, os.path.join(ROOT, "tools", "build_extension.py")],
+                          capture_output=True, text=True, timeout=600)
+    assert done.returncode == 0, done.stdout + done.stderr
+    zips = sorted(glob.glob(os.path.join(ROOT, "dist", "gibake-*-*.zip")))
+    return {os.path.basename(z).rsplit("-", 1)[1][:-4]: z for z in zips}
+
+
+def test_build_makes_one_zip_per_platform_without_tests(built_zips):
+    import zipfile
+
+    assert set(built_zips) == {"linux_x64", "windows_x64", "macos_arm64"}
+    for platform, path in built_zips.items():
+        names = zipfile.ZipFile(path).namelist()
+        assert "blender_manifest.toml" in names and "core/bake.py" in names
+        assert not any(n.startswith(("tests/", "sample_blends/", "bench/", "tools/", ".")) for n in names)
+        wheels = [n for n in names if n.endswith(".whl")]
+        assert len(wheels) == 2, (platform, wheels)
+
+
+def test_install_enable_and_bake_in_clean_user_folder(built_zips, tmp_path):
+    script = tmp_path / "install.py"
+    script.write_text(INSTALL_AND_BAKE)
+    env = dict(os.environ, BLENDER_USER_RESOURCES=str(tmp_path / "user"))
+    done = subprocess.run([sys.executable, str(script), built_zips["linux_x64"], str(tmp_path / "maps")],
+                          capture_output=True, text=True, timeout=600, env=env, cwd=str(tmp_path))
+    assert "INSTALLED-OK" in done.stdout, done.stdout[-3000:] + done.stderr[-3000:]
+    # The wheels were unpacked into the user folder's own site-packages.
+    assert glob.glob(str(tmp_path / "user" / "extensions" / ".local" / "lib" / "python*" / "site-packages" / "embreex"))
+    assert (tmp_path / "maps" / "Cube_gibake_ao.exr").exists()
