@@ -62,9 +62,13 @@ PROFILE_SAMPLES = 1024
 # slows a run down); Cycles runs only while their repeats stay within this many seconds.
 REPEATS = 3
 CYCLES_REPEAT_BUDGET = 12.0
-# |gibake − reference| above this at the highest sample count is bias, not noise (the
-# reference's and a 1024-sample run's standard deviation are ≤ 0.02).
-OUTLIER_ERROR = 0.25
+# |gibake − reference| above this at the highest sample count is bias, not noise: a
+# 1024-sample Cycles run never strays more than 0.03 from the reference on these scenes
+# (the table's per-object line shows Cycles' own count at this threshold, expected 0).
+OUTLIER_ERROR = 0.05
+# Waiting for an idle machine before timed runs.
+IDLE_FOREIGN = 0.10
+IDLE_WAIT_BUDGET = 45.0
 TARGET_RAW_FRACTION = 0.85
 TARGET_SPEEDUP = 3.0
 
@@ -128,6 +132,25 @@ class CpuMeter:
             other = (busy1 - self._busy0) - (own1 - self._own0)
             self.foreign = max(0.0, other / (self.seconds * (os.cpu_count() or 1)))
         return False
+
+
+_idle_budget = [0.0]
+
+
+def wait_for_idle(max_wait=15.0):
+    """Before a timed run: wait until other processes use < IDLE_FOREIGN of the CPU (over
+    0.3 s windows), at most max_wait seconds and IDLE_WAIT_BUDGET over the whole bench."""
+    waited = 0.0
+    while _idle_budget[0] > 0.0 and waited < max_wait:
+        with CpuMeter() as meter:
+            time.sleep(0.3)
+        if meter.foreign < IDLE_FOREIGN:
+            break
+        waited += meter.seconds
+        _idle_budget[0] -= meter.seconds
+    if waited > 0.0:
+        log(f"waited {waited:.1f} s for other processes to leave the CPU"
+            + ("" if _idle_budget[0] > 0.0 else " (wait budget used up)"))
 
 
 def log(message):
@@ -202,36 +225,43 @@ def prepare_scene(source, work_dir):
 
 # --------------------------------------------------------------------------- gibake
 
-def gibake_run(samples, out_dir, threads, repeats=1):
-    """CLI bakes in process on the loaded file, `repeats` times (the fastest counts: the
-    image is the same each time).  Returns (run dict, pixels by name)."""
-    from gibake.addon import cli
-    from gibake.core.images import read_image
-
-    shutil.rmtree(out_dir, ignore_errors=True)
-    argv = ["bake", "--uv-map", UV_MAP, "--margin", "0", "--resolution", str(RESOLUTION),
+def gibake_argv(samples, out_dir, threads):
+    return ["bake", "--uv-map", UV_MAP, "--margin", "0", "--resolution", str(RESOLUTION),
             "--samples", str(samples), "--seed", str(RUN_SEED), "--threads", str(threads),
             "--out", out_dir, "--quiet"]
-    best = None
-    times, foreign = [], []
-    for _ in range(max(1, repeats)):
-        with CpuMeter() as meter:
-            rc = cli.run(argv, with_scene=False)
-        if rc != 0:
-            raise RuntimeError(f"gibake exited {rc}: {' '.join(argv)}")
-        times.append(meter.seconds)
-        foreign.append(meter.foreign)
-        if best is None or meter.seconds < best[0]:
-            with open(os.path.join(out_dir, "report.json"), encoding="utf-8") as f:
-                best = (meter.seconds, meter.foreign, json.load(f))
-    wall, wall_foreign, report = best
-    pixels = {o["name"]: read_image(os.path.join(out_dir, o["file"])) for o in report["objects"]}
-    run = {
+
+
+def gibake_once(samples, out_dir, threads):
+    """One CLI bake in process on the loaded file (export + bake + write).
+
+    Returns (wall seconds, foreign CPU share, report dict)."""
+    from gibake.addon import cli
+
+    argv = gibake_argv(samples, out_dir, threads)
+    with CpuMeter() as meter:
+        rc = cli.run(argv, with_scene=False)
+    if rc != 0:
+        raise RuntimeError(f"gibake exited {rc}: {' '.join(argv)}")
+    with open(os.path.join(out_dir, "report.json"), encoding="utf-8") as f:
+        report = json.load(f)
+    return meter.seconds, meter.foreign, report
+
+
+def gibake_pixels_of(out_dir, report):
+    from gibake.core.images import read_image
+
+    return {o["name"]: read_image(os.path.join(out_dir, o["file"])) for o in report["objects"]}
+
+
+def gibake_run_entry(samples, repeats):
+    """The run dict from [(seconds, foreign, report)] repetitions; the fastest counts."""
+    wall, foreign, report = min(repeats, key=lambda r: r[0])
+    return {
         "method": "gibake",
         "samples": samples,
         "seconds": wall,
-        "repeat_seconds": times,
-        "foreign_cpu": wall_foreign,
+        "repeat_seconds": [r[0] for r in repeats],
+        "foreign_cpu": foreign,
         "report_seconds": report["seconds"],
         "stages": report["stages"],
         "rays": int(report["rays"]),
@@ -239,7 +269,6 @@ def gibake_run(samples, out_dir, threads, repeats=1):
         "trace_rays_per_second": report["rays"] / max(report["stages"]["trace"], 1e-9),
         "ao_distance": report["settings"]["ao_distance"],
     }
-    return run, pixels
 
 
 def texel_surfaces():
@@ -328,10 +357,8 @@ class RawEmbree:
     def close(self):
         self.pool.shutdown(wait=True)
 
-    def rate(self, origins, directions, distance, ray_count, repeats=1):
-        """Trace ray_count rays (cycling through the given pool), `repeats` times.
-
-        Returns (fastest seconds, foreign CPU share during it, all seconds)."""
+    def work(self, origins, directions, distance, ray_count):
+        """Batches for ray_count rays, cycling through the given pool of rays."""
         pool_size = len(origins)
         tfar = np.full(pool_size, np.float32(distance), dtype=np.float32)
         batches = [(origins[s:s + RAW_BATCH_RAYS], directions[s:s + RAW_BATCH_RAYS],
@@ -344,30 +371,33 @@ class RawEmbree:
             work.append((o, d, f))
             left -= len(o)
             i += 1
+        list(self.pool.map(self._trace, work[: self.threads]))  # warm the threads, untimed
+        return work
 
-        def trace(batch):
-            o, d, f = batch
-            return int(np.count_nonzero(self.scene.run(o, d, dists=f, query="OCCLUDED") != -1))
+    def _trace(self, batch):
+        o, d, f = batch
+        return int(np.count_nonzero(self.scene.run(o, d, dists=f, query="OCCLUDED") != -1))
 
-        list(self.pool.map(trace, work[: self.threads]))  # warm the threads, untimed
-        runs = []
-        for _ in range(max(1, repeats)):
-            with CpuMeter() as meter:
-                sum(self.pool.map(trace, work))
-            runs.append((meter.seconds, meter.foreign))
-        seconds, foreign = min(runs)
-        return seconds, foreign, [r[0] for r in runs]
+    def time(self, work):
+        """Trace the batches on the pool; returns (seconds, foreign CPU share)."""
+        with CpuMeter() as meter:
+            sum(self.pool.map(self._trace, work))
+        return meter.seconds, meter.foreign
 
 
 class _ProfilingTracer:
     """Wraps a core.tracer.Tracer to time, per thread (CPU time), the work items of
     ao_brute_force and the occlusion queries inside them."""
 
-    def __init__(self, tracer, totals, lock):
+    def __init__(self, tracer, totals, lock, state):
         self._tracer = tracer
         self._totals = totals
         self._lock = lock
+        self._state = state  # thread-local: .inside is True within a work item
         self.threads = tracer.threads
+
+    def __getattr__(self, name):
+        return getattr(self._tracer, name)
 
     def _add(self, key, seconds):
         with self._lock:
@@ -375,15 +405,19 @@ class _ProfilingTracer:
 
     def map_in_order(self, func, items):
         def timed(item):
+            self._state.inside = True
             start = time.thread_time()
             try:
                 return func(item)
             finally:
                 self._add("work_items", time.thread_time() - start)
+                self._state.inside = False
 
         return self._tracer.map_in_order(timed, items)
 
     def occluded(self, *args, **kwargs):
+        if not getattr(self._state, "inside", False):
+            return self._tracer.occluded(*args, **kwargs)
         start = time.thread_time()
         try:
             return self._tracer.occluded(*args, **kwargs)
@@ -394,17 +428,22 @@ class _ProfilingTracer:
 def profile_ao(geometry, surfaces, samples, distance, threads):
     """Thread CPU seconds per phase of core.ao.ao_brute_force over every target.
 
-    Phases: one per core.sampling function that core.ao calls (direction generation),
-    'trace' (Tracer.occluded), 'other' (the rest of each work item: the above-surface test,
-    origin repeat/broadcast and gathers, the mean).  Contact rays are left out.
+    Phases: one per gibake.core function that core.ao imported and calls inside its work
+    items (direction generation, footprint jitter, ray building ...; found by name, since
+    core evolves), 'trace' (Tracer.occluded), 'other' (the rest of each work item: NumPy
+    glue such as repeats, gathers, the above-surface test, the mean).  Calls outside the work
+    items (per-object set-up, contact) are listed separately under 'outside_items'.
     """
+    import types
+
     from gibake.core import ao as ao_module
     from gibake.core.tracer import Tracer
 
-    totals, lock = {}, threading.Lock()
+    totals, outside, lock = {}, {}, threading.Lock()
+    state = threading.local()
     patched = {}
 
-    def wrap(name, key):
+    def wrap(name):
         original = getattr(ao_module, name)
         patched[name] = original
 
@@ -413,21 +452,24 @@ def profile_ao(geometry, surfaces, samples, distance, threads):
             try:
                 return original(*args, **kwargs)
             finally:
+                spent = time.thread_time() - start
                 with lock:
-                    totals[key] = totals.get(key, 0.0) + time.thread_time() - start
+                    target = totals if getattr(state, "inside", False) else outside
+                    target[name] = target.get(name, 0.0) + spent
 
         setattr(ao_module, name, timed)
 
-    # Every sampling function the module imported (names change as core evolves).
-    sampling_names = sorted(
+    names = sorted(
         name for name, obj in vars(ao_module).items()
-        if callable(obj) and getattr(obj, "__module__", "").endswith("core.sampling")
+        if callable(obj) and not isinstance(obj, type) and not isinstance(obj, types.ModuleType)
+        and getattr(obj, "__module__", "").startswith("gibake.core.")
+        and getattr(obj, "__module__", "") != ao_module.__name__
     )
-    for name in sampling_names:
-        wrap(name, name)
+    for name in names:
+        wrap(name)
     tracer = Tracer(geometry.vertices, geometry.triangles, threads)
     try:
-        proxy = _ProfilingTracer(tracer, totals, lock)
+        proxy = _ProfilingTracer(tracer, totals, lock, state)
         with CpuMeter() as meter:
             for order, surface in enumerate(surfaces):
                 ao_module.ao_brute_force(proxy, surface, samples, distance, RUN_SEED, stream=order)
@@ -438,7 +480,8 @@ def profile_ao(geometry, surfaces, samples, distance, threads):
         rays = tracer.rays_traced
         tracer.close()
     items = totals.get("work_items", 0.0)
-    phases = {k: totals.get(k, 0.0) for k in sampling_names + ["trace"]}
+    phases = {k: v for k, v in totals.items() if k not in ("work_items", "trace")}
+    phases["trace"] = totals.get("trace", 0.0)
     phases["other"] = max(0.0, items - sum(phases.values()))
     return {
         "samples": samples,
@@ -449,6 +492,7 @@ def profile_ao(geometry, surfaces, samples, distance, threads):
         "cpu_seconds": phases,
         "cpu_seconds_total": items,
         "cpu_share": {k: v / items for k, v in phases.items()} if items else {},
+        "outside_items_cpu_seconds": outside,
         # CPU busy in work items / (wall × threads): < 1 means threads idle or waiting on the GIL.
         "parallel_efficiency": items / (wall * threads) if wall > 0 else 0.0,
         "foreign_cpu": meter.foreign,
@@ -543,38 +587,51 @@ def bench_scene(name, work_dir, samples_list, reference_samples, threads, repeat
     distance = scene_ao_distance(bpy.context.scene)
     out = os.path.join(work_dir, "gibake_out")
 
-    # gibake: a warm-up (first imports, first EXR write), then the timed runs.
-    gibake_run(1, out, threads)
-    gibake_runs, gibake_pixels = [], {}
-    for s in samples_list:
-        run, pixels = gibake_run(s, out, threads, repeats)
-        gibake_runs.append(run)
-        gibake_pixels[s] = pixels
-        log(f"{name}: gibake {s:5d} spp  {run['seconds']:7.3f} s  {run['rays'] / 1e6:7.2f} Mrays")
-
-    # Raw embreex on the same geometry and texels, as many rays as each gibake run.
+    # gibake runs and the raw embreex rate, repetitions interleaved so both see the same
+    # machine; the fastest of each counts.  First a warm-up (imports, first EXR write).
+    gibake_once(1, out, threads)
     geometry, surfaces = texel_surfaces()
     raw = RawEmbree(geometry, threads)
     rng = np.random.default_rng(12345)
+    gibake_runs, gibake_pixels = [], {}
     try:
-        for run in gibake_runs:
-            o, d = raw_ray_pool(surfaces, run["samples"], rng)
-            seconds, foreign, all_seconds = raw.rate(o, d, run["ao_distance"], run["rays"], repeats)
+        for s in samples_list:
+            wait_for_idle()
+            reps, raw_reps, work, pool_rays = [], [], None, 0
+            for _ in range(repeats):
+                reps.append(gibake_once(s, out, threads))
+                if work is None:
+                    o, d = raw_ray_pool(surfaces, s, rng)
+                    pool_rays = len(o)
+                    work = raw.work(o, d, reps[0][2]["settings"]["ao_distance"], reps[0][2]["rays"])
+                    del o, d
+                raw_reps.append(raw.time(work))
+            run = gibake_run_entry(s, reps)
+            gibake_pixels[s] = gibake_pixels_of(out, reps[-1][2])
+            seconds, foreign = min(raw_reps)
             run["raw_embree_seconds"] = seconds
-            run["raw_embree_repeat_seconds"] = all_seconds
+            run["raw_embree_repeat_seconds"] = [r[0] for r in raw_reps]
             run["raw_embree_foreign_cpu"] = foreign
             run["raw_embree_rays_per_second"] = run["rays"] / seconds
             run["raw_fraction"] = run["rays_per_second"] / run["raw_embree_rays_per_second"]
             run["raw_fraction_trace_stage"] = run["trace_rays_per_second"] / run["raw_embree_rays_per_second"]
-            run["raw_pool_rays"] = int(len(o))
-            log(f"{name}: raw embreex {run['rays'] / 1e6:7.2f} Mrays in {seconds:6.3f} s "
-                f"-> gibake at {run['raw_fraction'] * 100:5.1f}% of raw")
+            run["raw_pool_rays"] = int(pool_rays)
+            gibake_runs.append(run)
+            log(f"{name}: gibake {s:5d} spp  {run['seconds']:7.3f} s  {run['rays'] / 1e6:7.2f} Mrays; raw embreex "
+                f"{seconds:6.3f} s -> gibake at {run['raw_fraction'] * 100:5.1f}% of raw")
+            work = None
     finally:
         raw.close()
-    profile = profile_ao(geometry, surfaces, PROFILE_SAMPLES, distance, threads)
-    log(f"{name}: ao_brute_force profile at {PROFILE_SAMPLES} spp: "
-        + ", ".join(f"{k} {v * 100:.0f}%" for k, v in profile["cpu_share"].items())
-        + f", parallel efficiency {profile['parallel_efficiency'] * 100:.0f}%")
+    wait_for_idle()
+    try:
+        profile = profile_ao(geometry, surfaces, PROFILE_SAMPLES, distance, threads)
+    except Exception as exc:  # core is evolving; a broken profile must not sink the bench
+        profile = {"error": f"{type(exc).__name__}: {exc}", "samples": PROFILE_SAMPLES}
+        log(f"{name}: profile failed: {profile['error']}")
+    else:
+        log(f"{name}: ao_brute_force profile at {PROFILE_SAMPLES} spp: "
+            + ", ".join(f"{k} {v * 100:.0f}%" for k, v in profile["cpu_share"].items())
+            + f", parallel efficiency {profile['parallel_efficiency'] * 100:.0f}%")
 
     # Cycles: warm-up, runs, then the reference halves.
     images = setup_cycles(targets, threads)
@@ -585,6 +642,7 @@ def bench_scene(name, work_dir, samples_list, reference_samples, threads, repeat
         # Repeat only the runs that are cheap (from the rate of the previous run).
         expected = per_sample * s if per_sample else 0.0
         reps = repeats if expected * repeats < CYCLES_REPEAT_BUDGET else 1
+        wait_for_idle()
         seconds, pixels, info = cycles_bake(targets, images, s, RUN_SEED, reps)
         per_sample = seconds / s
         cycles_runs.append({"method": "cycles", "samples": s, "seconds": seconds, **info})
@@ -656,6 +714,11 @@ def bench_scene(name, work_dir, samples_list, reference_samples, threads, repeat
     for run, c_run in zip(gibake_runs, cycles_runs):
         entry = {"samples": run["samples"], "gibake_seconds": run["seconds"],
                  "speedup_equal_samples": c_run["seconds"] / run["seconds"]}
+        # Noise per sample: gibake's variance over Cycles' at equal samples on the clean
+        # texels, the reference's own noise taken out (> 1: gibake needs more samples).
+        g_var = run["rmse_clean"] ** 2 - noise_rmse ** 2
+        c_var = c_run["rmse_clean"] ** 2 - noise_rmse ** 2
+        entry["variance_ratio_clean"] = g_var / c_var if c_var > 0 else None
         for metric in ("rmse", "relmse", "rmse_clean"):
             t, extrapolated = time_at_error(c_times, [r[metric] for r in cycles_runs], run[metric])
             entry[f"cycles_seconds_at_equal_{metric}"] = t
@@ -721,11 +784,19 @@ def print_table(results):
     print()
     for scene, data in results["scenes"].items():
         objs = data["per_object_at_top_samples"]
-        print(f"{scene}: per object at {objs['samples']} spp (RMSE gibake / Cycles, gibake outlier texels): "
-              + ", ".join(f"{k} {v['gibake_rmse']:.4f}/{v['cycles_rmse']:.4f} ({v['gibake_outliers']})"
+        print(f"{scene}: per object at {objs['samples']} spp, RMSE gibake/Cycles (texels off by > "
+              f"{objs['outlier_threshold']} gibake/Cycles): "
+              + ", ".join(f"{k} {v['gibake_rmse']:.4f}/{v['cycles_rmse']:.4f} ({v['gibake_outliers']}/{v['cycles_outliers']})"
                           for k, v in objs["objects"].items()))
+        ratios = [sp["variance_ratio_clean"] for sp in data["speedup"]]
+        print(f"{scene}: noise variance gibake/Cycles at equal samples on clean texels: "
+              + ", ".join(f"{sp['samples']} spp {r:.2f}" if r is not None else f"{sp['samples']} spp n/a"
+                          for sp, r in zip(data["speedup"], ratios)))
     for scene, data in results["scenes"].items():
         p = data["profile"]
+        if "error" in p:
+            print(f"{scene}: profile failed: {p['error']}")
+            continue
         print(f"{scene}: ao_brute_force at {p['samples']} spp: {p['rays_per_second'] / 1e6:.2f} Mrays/s; CPU share "
               + ", ".join(f"{k} {v * 100:.1f}%" for k, v in p["cpu_share"].items())
               + f"; parallel efficiency {p['parallel_efficiency'] * 100:.0f}%")
@@ -752,7 +823,7 @@ def plot(results, path):
     matplotlib.use("Agg")
     import matplotlib.pyplot as plt
 
-    fig, axes = plt.subplots(1, 2, figsize=(13, 5.4))
+    fig, axes = plt.subplots(1, 2, figsize=(13, 6.2))
     colours = plt.rcParams["axes.prop_cycle"].by_key()["color"]
     styles = {"gibake": ("-", "o"), "cycles": ("--", "s")}
     for ax, metric, label in ((axes[0], "rmse", "RMSE"), (axes[1], "relmse", "relMSE")):
@@ -763,25 +834,31 @@ def plot(results, path):
                 line, marker = styles[method]
                 xs = [r["seconds"] for r in runs]
                 ys = [r[metric] for r in runs]
-                ax.plot(xs, ys, line, marker=marker, color=colour, label=f"{scene} – {method}")
+                ax.plot(xs, ys, line, marker=marker, color=colour, label=f"{scene}: {method}")
                 for x, y, r in zip(xs, ys, runs):
                     ax.annotate(str(r["samples"]), (x, y), textcoords="offset points", xytext=(4, 4),
                                 fontsize=7, color=colour)
+            runs = [r for r in data["runs"] if r["method"] == "gibake"]
+            ax.plot([r["seconds"] for r in runs], [r[f"{metric}_clean"] for r in runs], "-.", marker=".",
+                    color=colour, alpha=0.45, linewidth=1,
+                    label=f"{scene}: gibake without its {data['texels']['gibake_outliers']} outlier texels")
             floor = data["reference"][f"noise_{metric}"]
             ax.axhline(floor, color=colour, linestyle=":", linewidth=1,
-                       label=f"{scene} – reference noise ({data['reference']['effective_samples']} spp)")
+                       label=f"{scene}: reference noise ({data['reference']['effective_samples']} spp)")
         ax.set_xscale("log")
         ax.set_yscale("log")
         ax.set_xlabel("wall seconds (2 threads)")
         ax.set_ylabel(f"{label} vs converged Cycles reference")
         ax.grid(True, which="both", alpha=0.3)
-        ax.set_title(f"AO {label} vs time (labels: samples/texel)")
-    axes[0].legend(fontsize=8, loc="lower left")
+        ax.set_title(f"AO {label} vs time (point labels: samples per texel)")
+    handles, labels = axes[0].get_legend_handles_labels()
+    fig.legend(handles, labels, loc="lower center", ncol=4, fontsize=8, frameon=False)
     s = results["summary"]
-    fig.suptitle(f"gibake vs Cycles AO bake, {RESOLUTION}² per object — speed-up at equal RMSE "
-                 f"{s['speedup_rmse_geomean']:.1f}× (geomean); gibake at {s['raw_fraction_mean'] * 100:.0f}% "
-                 f"of raw embreex rays/s", fontsize=11)
-    fig.tight_layout()
+    fig.suptitle(f"gibake vs Cycles AO bake, {RESOLUTION}² per object, same UV map.  Speed-up at equal RMSE "
+                 f"{s['speedup_rmse_geomean']:.1f}× geomean ({s['speedup_rmse_min']:.1f}× min; target "
+                 f"{TARGET_SPEEDUP:.0f}×);\ngibake rays/s at {s['raw_fraction_mean'] * 100:.0f}% of raw embreex "
+                 f"(mean of runs ≥ 256 spp, end to end; target {TARGET_RAW_FRACTION * 100:.0f}%)", fontsize=11)
+    fig.tight_layout(rect=(0, 0.09, 1, 1))
     fig.savefig(path, dpi=110)
     plt.close(fig)
 
@@ -840,10 +917,14 @@ def main(argv=None):
     parser.add_argument("--threads", type=int, default=0, help="threads for both bakers (default: all cores)")
     parser.add_argument("--repeats", type=int, default=REPEATS,
                         help="timed repetitions per run, fastest counts (default: %(default)s)")
+    parser.add_argument("--idle-wait", type=float, default=IDLE_WAIT_BUDGET,
+                        help="seconds in all to wait for other processes to leave the CPU before timed "
+                             "runs (default: %(default)s; 0: never wait)")
     parser.add_argument("--keep-temp", action="store_true", help="keep the temporary .blend copies and images")
     args = parser.parse_args(argv)
 
     threads = args.threads or (os.cpu_count() or 1)
+    _idle_budget[0] = args.idle_wait
     samples_list = sorted(set(args.samples))
     if len(samples_list) < 2:
         parser.error("need at least two sample counts to draw a curve")

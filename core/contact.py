@@ -1,11 +1,16 @@
-"""Contact: texels that lie on another object's surface (a box resting on a floor).
+"""Contact: surface points that lie on another object's surface (a box resting on a floor).
 
 Cycles starts its rays exactly on the surface and skips only its own primitive, so a face
 touching another face is occluded by it at distance 0 and bakes black.  embreex offers no
 per-primitive filter, and offsetting the origin along the normal pushes it *through* a
 coincident face.  So contact is found separately: a tiny probe segment, from just inside
-the texel's face to just outside it (the same ULP offsets as the rays), is traced against
-the other objects only.  Anything crossing that segment touches the texel.
+the surface to just outside it (the same ULP offsets as the rays), is traced against the
+other objects only.  Anything crossing that segment touches the point.
+
+Per texel, five probes (centre and footprint corners) classify it as free, fully in
+contact (every ray blocked, none traced), or partly in contact, where each ray's own
+footprint point is probed: a texel on a box's outline bakes the covered fraction, as
+Cycles' footprint jitter does.
 
 Coincident faces within one object cannot be told apart this way; they bake as if the
 other face were not there.
@@ -14,15 +19,34 @@ other face were not there.
 import numpy as np
 
 from .ray_offset import offset_ray_origin
+from .texels import FOOTPRINT_HALF
+
+FREE, PARTIAL, FULL = 0, 1, 2
 
 
-def contact_mask(contact_tracer, surface):
-    """(k,) bool: texels whose sample point lies on a face of another object."""
-    inner = offset_ray_origin(surface.positions, -surface.geometric_normals)
-    outer = offset_ray_origin(surface.positions, surface.geometric_normals)
-    segment = outer - inner
-    length = np.linalg.norm(segment, axis=1)
-    return contact_tracer.occluded(inner, surface.geometric_normals, length)
+def points_in_contact(contact_tracer, points, normals):
+    """(m,) bool: which surface points (m, 3) with unit normals (m, 3) touch another object."""
+    inner = offset_ray_origin(points, -normals)
+    outer = offset_ray_origin(points, normals)
+    length = np.linalg.norm(outer - inner, axis=1)
+    return contact_tracer.occluded(inner, normals, length)
+
+
+def texel_contact_states(contact_tracer, surface):
+    """(k,) int8 FREE / PARTIAL / FULL from probes at the centre and the footprint corners."""
+    count = len(surface.positions)
+    h = FOOTPRINT_HALF
+    offsets = [(0.0, 0.0), (-h, -h), (h, -h), (h, h), (-h, h)]
+    hits = np.zeros((count, len(offsets)), dtype=bool)
+    for column, (dx, dy) in enumerate(offsets):
+        points = surface.positions
+        if surface.position_dx is not None and (dx or dy):
+            points = (points + np.float32(dx) * surface.position_dx + np.float32(dy) * surface.position_dy)
+        hits[:, column] = points_in_contact(contact_tracer, points.astype(np.float32), surface.geometric_normals)
+    states = np.full(count, PARTIAL, dtype=np.int8)
+    states[~hits.any(axis=1)] = FREE
+    states[hits.all(axis=1)] = FULL
+    return states
 
 
 def overlapping_instances(geometry, target_index: int, margin_scale: float = 1e-5):

@@ -127,3 +127,24 @@ def stratified_cosine_directions(normals, samples: int, rng):
     frames = randomly_rotated_frames(normals, rng)
     choice = rng.integers(0, DIRECTION_POOL_SIZE, len(normals))
     return np.matmul(pool[choice], frames)
+
+
+def footprint_jitter_pool(samples: int, rng, width: float = 1.0):
+    """(8 · DIRECTION_POOL_SIZE, samples, 2) float32 uniform offsets in [−width/2, width/2)²:
+    random patterns under the eight symmetries of the square (swap the axes, flip either),
+    which gives 8× as many distinct patterns for the random numbers of one."""
+    pool = (rng.random((DIRECTION_POOL_SIZE, samples, 2), dtype=np.float32) - np.float32(0.5)) * np.float32(width)
+    flips = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.float32)[:, None, None, :]
+    return np.concatenate([pool * flips, pool[..., ::-1] * flips]).reshape(-1, samples, 2)
+
+
+def footprint_jitter(count: int, samples: int, rng, width: float = 1.0):
+    """Sub-texel offsets in [−width/2, width/2)² for `samples` footprint samples of `count`
+    texels.
+
+    Each texel takes one of 8 × DIRECTION_POOL_SIZE patterns (uniform patterns under the
+    square's symmetries), so neighbouring texels never share one, while the per-ray cost is
+    a single gather.  Returns (count, samples, 2) float32.
+    """
+    patterns = footprint_jitter_pool(samples, rng, width)
+    return patterns[rng.integers(0, len(patterns), count)]

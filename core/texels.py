@@ -4,6 +4,10 @@ Texel (col, row) covers UV square [col, col+1]/W × [row, row+1]/H and its centr
 sample point when a UV triangle covers it.  Row 0 is v = 0 (Blender's image convention:
 pixel rows start at the bottom); images.py flips rows when writing files.
 
+A texel's value is the average over a square footprint around its sample point (a box
+filter, as Cycles bakes: each sample jitters within FOOTPRINT_WIDTH of a texel and is
+mirrored back into the triangle where it falls outside); the per-texel derivatives below make those footprint points cheap to find.
+
 Texels that a triangle touches without covering the centre (thin charts, chart borders)
 still bake: their sample point is the point of the triangle closest to the texel centre,
 pulled a hair toward the triangle's centroid so it lies strictly inside.  This is what
@@ -18,6 +22,14 @@ import numpy as np
 CHUNK_CANDIDATES = 4_000_000
 # Barycentric pull toward the centroid for touched (not centre-covered) texels.
 EDGE_PULL = 1e-4
+# Width of a texel's footprint, in texels.  Blender's bake sets up its sub-pixel
+# differentials with a factor 0.5 (RE_bake's bake_differentials: `A = 0.5f / A`), so Cycles
+# jitters its samples over the central half of each texel, ±0.25 texel.  gibake matches
+# it: the same texel values, texel by texel, as Cycles' bake on the same UV map.
+FOOTPRINT_WIDTH = 0.5
+FOOTPRINT_HALF = 0.5 * FOOTPRINT_WIDTH
+# Float32 ULPs a sample point moves off the triangle's edges (see texel_surface).
+EDGE_NUDGE_ULPS = 64.0
 # UV triangles with less doubled area than this (in texels²) cannot be rasterized.
 MIN_UV_DOUBLE_AREA = 1e-12
 
@@ -31,6 +43,9 @@ class TexelSet:
     triangle: (k,) int32 index into the target's triangles.
     barycentrics: (k, 3) float64 weights of the triangle's corners.
     centre_covered: (k,) bool, False for texels baked through conservative coverage.
+    bary_dx, bary_dy: (k, 3) float64 change of the barycentrics per texel step in x, y.
+    footprint_inside: (k,) bool, True when the texel's whole footprint (FOOTPRINT_WIDTH
+        square) lies in its triangle.
     """
 
     width: int
@@ -39,6 +54,9 @@ class TexelSet:
     triangle: np.ndarray
     barycentrics: np.ndarray
     centre_covered: np.ndarray
+    bary_dx: np.ndarray = None
+    bary_dy: np.ndarray = None
+    footprint_inside: np.ndarray = None
 
     @property
     def count(self) -> int:
@@ -147,7 +165,8 @@ def rasterize_texels(corner_uvs, width: int, height: int) -> TexelSet:
 
     if not found_texel:
         empty = np.zeros(0, np.int64)
-        return TexelSet(width, height, empty, empty.astype(np.int32), np.zeros((0, 3)), empty.astype(bool))
+        return TexelSet(width, height, empty, empty.astype(np.int32), np.zeros((0, 3)), empty.astype(bool),
+                        np.zeros((0, 3)), np.zeros((0, 3)), empty.astype(bool))
     texel = np.concatenate(found_texel)
     tri = np.concatenate(found_tri)
     bary = np.concatenate(found_bary)
@@ -158,13 +177,34 @@ def rasterize_texels(corner_uvs, width: int, height: int) -> TexelSet:
     unique_texel, first = np.unique(texel, return_index=True)
     bary = bary[first]
     bary /= bary.sum(axis=1, keepdims=True)
+    tri = tri[first]
+    centre_covered = rank[first] == 0
+
+    # Barycentric derivatives per texel step: with p − a = s (b − a) + t (c − a) and
+    # weights (1 − s − t, s, t), d(s, t)/dp is the inverse of the edge matrix.
+    edge1 = (b_all - a_all)[tri]
+    edge2 = (c_all - a_all)[tri]
+    det = edge1[:, 0] * edge2[:, 1] - edge1[:, 1] * edge2[:, 0]
+    ds = np.stack([edge2[:, 1], -edge2[:, 0]], axis=1) / det[:, None]   # (ds/dx, ds/dy)
+    dt = np.stack([-edge1[:, 1], edge1[:, 0]], axis=1) / det[:, None]   # (dt/dx, dt/dy)
+    bary_dx = np.stack([-(ds[:, 0] + dt[:, 0]), ds[:, 0], dt[:, 0]], axis=1)
+    bary_dy = np.stack([-(ds[:, 1] + dt[:, 1]), ds[:, 1], dt[:, 1]], axis=1)
+    # The square is inside the (convex) triangle when its four corners are.
+    inside = centre_covered.copy()
+    for sx in (-FOOTPRINT_HALF, FOOTPRINT_HALF):
+        for sy in (-FOOTPRINT_HALF, FOOTPRINT_HALF):
+            corner = bary + sx * bary_dx + sy * bary_dy
+            inside &= np.all(corner >= 1e-9, axis=1)
     return TexelSet(
         width=width,
         height=height,
         texel_index=unique_texel,
-        triangle=tri[first].astype(np.int32),
+        triangle=tri.astype(np.int32),
         barycentrics=bary,
-        centre_covered=rank[first] == 0,
+        centre_covered=centre_covered,
+        bary_dx=bary_dx,
+        bary_dy=bary_dy,
+        footprint_inside=inside,
     )
 
 
@@ -172,16 +212,29 @@ def rasterize_texels(corner_uvs, width: int, height: int) -> TexelSet:
 class TexelSurface:
     """World-space surface samples of a TexelSet.
 
-    positions: (k, 3) float32 (scene space: world minus origin_shift).
+    positions: (k, 3) float32 (scene space: world minus origin_shift), nudged a few ULPs
+        off the triangle's edges toward its interior (see texel_surface).
     shading_normals: (k, 3) float32 unit, interpolated split normals.
     geometric_normals: (k, 3) float32 unit face normals.
     scene_triangle: (k,) int32 index into SceneGeometry's triangles.
+    position_dx, position_dy: (k, 3) float32 world-space change per texel step in x, y
+        (the texel's footprint), or None for point samples.
+    footprint_inside: (k,) bool, the footprint lies in the triangle (see TexelSet).
+    barycentrics, bary_dx, bary_dy: (k, 3) float64, for footprint points of edge texels.
+    corners: (k, 3, 3) float32 the texel triangle's corner positions.
     """
 
     positions: np.ndarray
     shading_normals: np.ndarray
     geometric_normals: np.ndarray
     scene_triangle: np.ndarray
+    position_dx: np.ndarray = None
+    position_dy: np.ndarray = None
+    footprint_inside: np.ndarray = None
+    barycentrics: np.ndarray = None
+    bary_dx: np.ndarray = None
+    bary_dy: np.ndarray = None
+    corners: np.ndarray = None
 
 
 def texel_surface(texels: TexelSet, geometry, triangle_offset: int) -> TexelSurface:
@@ -193,14 +246,61 @@ def texel_surface(texels: TexelSet, geometry, triangle_offset: int) -> TexelSurf
     corners = geometry.vertices[geometry.triangles[scene_tri]].astype(np.float64)  # (k, 3, 3)
     bary = texels.barycentrics[:, :, None]
     positions = np.sum(corners * bary, axis=1)
+    # A sample exactly on an edge shared with a face folding up (a room's corner) lies in
+    # that face's plane: every ray leaving it would hit that face at t = 0.  So the point
+    # moves toward the triangle's centroid, in the triangle's plane, by EDGE_NUDGE_ULPS
+    # float32 ULPs of its largest coordinate (scale-aware, like the normal offset).  The
+    # move is made in float64 and rounded once, so it stays in the plane to within an ULP,
+    # far less than the 256-ULP normal offset the rays add later.
+    inward = corners.mean(axis=1) - positions
+    face = geometry.geometric_normals[scene_tri].astype(np.float64)
+    inward -= np.einsum("kj,kj->k", inward, face)[:, None] * face
+    length = np.linalg.norm(inward, axis=1, keepdims=True)
+    magnitude = np.maximum(np.abs(positions).max(axis=1, keepdims=True), 1.0 / 32.0)
+    nudge = np.minimum(EDGE_NUDGE_ULPS * np.float64(2.0 ** -23) * magnitude, 0.5 * length)
+    positions += np.where(length > 0.0, inward / np.maximum(length, 1e-300), 0.0) * nudge
     normals = np.sum(geometry.corner_normals[scene_tri].astype(np.float64) * bary, axis=1)
     geometric = geometry.geometric_normals[scene_tri]
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     # Opposing corner normals can cancel; the face normal is the only sensible fallback.
     normals = np.where(length > 1e-6, normals / np.maximum(length, 1e-300), geometric)
+    position_dx = np.einsum("kc,kcj->kj", texels.bary_dx, corners)
+    position_dy = np.einsum("kc,kcj->kj", texels.bary_dy, corners)
     return TexelSurface(
         positions=positions.astype(np.float32),
         shading_normals=normals.astype(np.float32),
         geometric_normals=geometric.astype(np.float32),
         scene_triangle=scene_tri.astype(np.int32),
+        position_dx=position_dx.astype(np.float32),
+        position_dy=position_dy.astype(np.float32),
+        footprint_inside=texels.footprint_inside,
+        barycentrics=texels.barycentrics,
+        bary_dx=texels.bary_dx,
+        bary_dy=texels.bary_dy,
+        corners=corners.astype(np.float32),
     )
+
+
+def _mirror_repeat(x, limit):
+    """Cycles' bake_clamp_mirror_repeat: fold x into [0, limit] like a mirrored texture, so
+    footprint points past a triangle edge come back inside without piling up on the edge."""
+    limit = np.maximum(limit, 1e-12)
+    scaled = x / limit
+    whole = np.floor(scaled)
+    frac = scaled - whole
+    return np.where(whole.astype(np.int64) & 1, 1.0 - frac, frac) * limit
+
+
+def footprint_points(surface: TexelSurface, index, jitter):
+    """World points inside the triangles for jittered footprint samples of edge texels.
+
+    index: (m,) texel indices into surface; jitter: (m, s, 2) offsets in texels, in
+    [−FOOTPRINT_HALF, FOOTPRINT_HALF).  Returns (m, s, 3) float32 points on the texels' triangles.
+    """
+    bary = (surface.barycentrics[index, None, :]
+            + jitter[..., 0:1] * surface.bary_dx[index, None, :]
+            + jitter[..., 1:2] * surface.bary_dy[index, None, :])
+    u = _mirror_repeat(bary[..., 0], 1.0)
+    v = _mirror_repeat(bary[..., 1], 1.0 - u)
+    weights = np.stack([u, v, 1.0 - u - v], axis=-1)
+    return np.matmul(weights.astype(np.float32), surface.corners[index])

@@ -4,7 +4,7 @@ import numpy as np
 import pytest
 
 from gibake.core.bake import BakeSettings, bake
-from gibake.core.texels import rasterize_texels
+from gibake.core.texels import FOOTPRINT_HALF, rasterize_texels
 
 from scenes import box, floor, geometry_of, quad
 
@@ -48,12 +48,12 @@ def test_box_resting_on_floor_bakes_black_underneath():
     assert np.all(bottom == 0.0)
     top = face_values(maps["Crate"], crate, [1])
     assert np.all(top == 1.0)  # nothing above the box within the AO distance: no acne
-    # Floor texels under the box (|x|, |y| < 0.45) are covered by it.
+    # Floor texels whose whole footprint (±FOOTPRINT_HALF texel) lies under the box.
     lm = maps["Floor"]
     texels = rasterize_texels(ground.corner_uvs, RES, RES)
     uv = (np.c_[texels.texel_index % RES, texels.texel_index // RES] + 0.5) / RES
     xy = (uv - 0.5) * 6.0
-    under = np.all(np.abs(xy) < 0.45, axis=1)
+    under = np.all(np.abs(xy) < 0.5 - FOOTPRINT_HALF * 6.0 / RES - 1e-3, axis=1)
     assert under.sum() > 4
     assert np.all(lm.pixels.reshape(-1, 4)[texels.texel_index[under], 0] == 0.0)
 

@@ -65,7 +65,7 @@ def test_build_makes_one_zip_per_platform_without_tests(built_zips):
         assert "blender_manifest.toml" in names and "core/bake.py" in names
         assert not any(n.startswith(("tests/", "sample_blends/", "bench/", "tools/", ".")) for n in names)
         wheels = [n for n in names if n.endswith(".whl")]
-        assert len(wheels) == 2, (platform, wheels)
+        assert len(wheels) == 4, (platform, wheels)  # embreex, xatlas, numba, llvmlite
 
 
 def test_install_enable_and_bake_in_clean_user_folder(built_zips, tmp_path):
