@@ -13,6 +13,7 @@ import time
 
 from ..core.bake import LIGHTING_MODES, METHODS, BakeSettings, build_report, write_lightmaps, write_report
 from ..core.errors import BakeCancelled, GIBakeError
+from .export import scene_ao_distance  # noqa: F401  (scripts and the bench import it from here)
 
 EXIT_OK = 0
 EXIT_USAGE = 2
@@ -57,15 +58,6 @@ def build_parser(with_scene: bool) -> argparse.ArgumentParser:
                       help="store new xatlas unwraps as UV map 'GIBake' and save the .blend")
     bake.add_argument("--quiet", action="store_true", help="print only errors")
     return parser
-
-
-def scene_ao_distance(scene) -> float:
-    """The AO distance a Cycles AO bake of this scene uses: World › Light Settings › Distance."""
-    world = scene.world
-    if world is None:
-        # Cycles without a world: no AO distance limit is set; rays are effectively unbounded.
-        return 1e10
-    return float(world.light_settings.distance)
 
 
 def _say(args, message):

@@ -16,6 +16,15 @@ GIBAKE_UV_NAME = "GIBake"
 GEOMETRY_TYPES = {"MESH", "CURVE", "SURFACE", "FONT", "META"}
 
 
+def scene_ao_distance(scene) -> float:
+    """The AO distance a Cycles AO bake of this scene uses: World › Light Settings › Distance."""
+    world = scene.world
+    if world is None:
+        # Cycles without a world: no AO distance limit is set; rays are effectively unbounded.
+        return 1e10
+    return float(world.light_settings.distance)
+
+
 def _mesh_arrays(mesh):
     """(positions (v, 3) float32, triangles (t, 3) int32, triangle_loops (t, 3) int32,
     corner_normals (t, 3, 3) float32) of an evaluated mesh."""

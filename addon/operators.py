@@ -11,9 +11,7 @@ import time
 import bpy
 from bpy.props import EnumProperty
 
-from ..core.bake import BakeSettings
-from ..core.errors import BakeCancelled, GIBakeError
-from .cli import scene_ao_distance
+from ..core.errors import GIBakeError
 from .properties import PRESET_ITEMS, QUALITY_PRESETS
 
 # A modal timer tick runs steps for at most this long, so the UI keeps redrawing and Esc
@@ -22,7 +20,11 @@ STEP_BUDGET_SECONDS = 0.15
 TIMER_INTERVAL = 0.02
 
 
-def core_settings(scene) -> BakeSettings:
+def core_settings(scene):
+    """core.bake.BakeSettings from the scene's GI Bake panel."""
+    from ..core.bake import BakeSettings  # heavy (Embree, numba): imported when baking only
+    from .export import scene_ao_distance
+
     ui = scene.gibake
     return BakeSettings(
         lighting=ui.lighting.lower(),

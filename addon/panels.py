@@ -14,6 +14,14 @@ class GIBAKE_MT_presets(bpy.types.Menu):
             self.layout.operator("gibake.apply_preset", text=label).preset = key
 
 
+def split_layout(panel):
+    """The panel's layout in Blender's property-split style (labels left, values right)."""
+    layout = panel.layout
+    layout.use_property_split = True
+    layout.use_property_decorate = False
+    return layout
+
+
 class _RenderPanel:
     bl_space_type = "PROPERTIES"
     bl_region_type = "WINDOW"
@@ -26,9 +34,7 @@ class GIBAKE_PT_main(_RenderPanel, bpy.types.Panel):
 
     def draw(self, context):
         ui = context.scene.gibake
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self)
         row = layout.row(align=True)
         row.menu("GIBAKE_MT_presets", text="Quality Preset", icon="PRESET")
         layout.prop(ui, "lighting")
@@ -45,9 +51,7 @@ class GIBAKE_PT_quality(_RenderPanel, bpy.types.Panel):
 
     def draw(self, context):
         ui = context.scene.gibake
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self)
         layout.prop(ui, "samples")
         layout.prop(ui, "size_mode")
         if ui.size_mode == "RESOLUTION":
@@ -71,9 +75,7 @@ class GIBAKE_PT_uv(_RenderPanel, bpy.types.Panel):
 
     def draw(self, context):
         ui = context.scene.gibake
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self)
         layout.prop(ui, "uv_source")
         if ui.uv_source == "EXISTING":
             layout.prop(ui, "uv_map")
@@ -87,9 +89,7 @@ class GIBAKE_PT_output(_RenderPanel, bpy.types.Panel):
 
     def draw(self, context):
         ui = context.scene.gibake
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self)
         layout.prop(ui, "output_dir")
         layout.prop(ui, "image_format")
 
@@ -107,9 +107,7 @@ class GIBAKE_PT_object(bpy.types.Panel):
 
     def draw(self, context):
         settings = context.object.gibake
-        layout = self.layout
-        layout.use_property_split = True
-        layout.use_property_decorate = False
+        layout = split_layout(self)
         layout.prop(settings, "include")
         col = layout.column()
         col.enabled = settings.include

@@ -10,8 +10,10 @@ Per scene in sample_blends/:
 3. Raw embreex rate: as many bounded occlusion rays as gibake traced, from the same texel
    positions along cosine directions, on the same 2-thread pool layout, timing only the
    `EmbreeScene.run` calls.  gibake's rays/s as a fraction of it measures its overhead.
-4. Profile of core.ao.ao_brute_force (thread CPU time per phase: direction generation,
-   rotation to world, tracing, the rest), by wrapping the functions it calls.
+4. Profile of core.ao.ao_brute_force: thread CPU time per gibake.core function it calls in
+   its work items (directions, footprint jitter, ray building, ...), in Tracer.occluded, and
+   the rest (NumPy glue); plus how busy the threads were.  Found by wrapping, so it follows
+   core's refactors without edits here.
 5. Cycles AO bakes (`bpy.ops.object.bake(type='AO')`, adaptive sampling off, margin 0) at
    the same sample counts; wall time of the operator.
 6. The converged reference: two Cycles bakes of REFERENCE_SAMPLES each with different seeds
@@ -69,6 +71,8 @@ OUTLIER_ERROR = 0.05
 # Waiting for an idle machine before timed runs.
 IDLE_FOREIGN = 0.10
 IDLE_WAIT_BUDGET = 45.0
+# Extra gibake + raw repetitions when the fastest one still saw another job on the CPU.
+MAX_EXTRA_REPEATS = 3
 TARGET_RAW_FRACTION = 0.85
 TARGET_SPEEDUP = 3.0
 
@@ -606,6 +610,13 @@ def bench_scene(name, work_dir, samples_list, reference_samples, threads, repeat
                     work = raw.work(o, d, reps[0][2]["settings"]["ao_distance"], reps[0][2]["rays"])
                     del o, d
                 raw_reps.append(raw.time(work))
+            # A disturbed best repetition (another job took the cores): wait and retry.
+            for _ in range(MAX_EXTRA_REPEATS):
+                if min(reps, key=lambda r: r[0])[1] <= IDLE_FOREIGN and min(raw_reps)[1] <= IDLE_FOREIGN:
+                    break
+                wait_for_idle()
+                reps.append(gibake_once(s, out, threads))
+                raw_reps.append(raw.time(work))
             run = gibake_run_entry(s, reps)
             gibake_pixels[s] = gibake_pixels_of(out, reps[-1][2])
             seconds, foreign = min(raw_reps)
@@ -841,7 +852,7 @@ def plot(results, path):
             runs = [r for r in data["runs"] if r["method"] == "gibake"]
             ax.plot([r["seconds"] for r in runs], [r[f"{metric}_clean"] for r in runs], "-.", marker=".",
                     color=colour, alpha=0.45, linewidth=1,
-                    label=f"{scene}: gibake without its {data['texels']['gibake_outliers']} outlier texels")
+                    label=f"{scene}: gibake without its {data['texels']['gibake_outliers']} outlier texel(s)")
             floor = data["reference"][f"noise_{metric}"]
             ax.axhline(floor, color=colour, linestyle=":", linewidth=1,
                        label=f"{scene}: reference noise ({data['reference']['effective_samples']} spp)")

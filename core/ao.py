@@ -9,50 +9,27 @@ normal tilts away from the face) counts as occluded: such a ray would leave thro
 surface itself.
 """
 
+import threading
+
 import numpy as np
 
 from .contact import FREE, FULL, PARTIAL, points_in_contact, texel_contact_states
 from .errors import BakeCancelled
 from .ray_offset import offset_ray_origin
-from .ray_kernels import fill_footprint_rays
+from .ray_kernels import SKIP_DISTANCE, fill_footprint_rays
 from .sampling import (
     DIRECTION_POOL_SIZE, footprint_jitter_pool, randomly_rotated_frames, stratified_cosine_hemisphere_local,
 )
-from .texels import FOOTPRINT_WIDTH, footprint_points
+from .texels import FOOTPRINT_WIDTH
 
-# Texels per work item: fixed (never derived from the thread count) so that the random
-# streams, and therefore the image, are the same for any number of threads.
-TEXELS_PER_WORK_ITEM = 2048
+# Rays per work item (one random stream each): enough that per-item set-up is negligible,
+# few enough that two threads share even a small object.
+RAYS_PER_WORK_ITEM = 262_144
 # Shading and face normals closer than this cosine (0.26°) count as the same direction.
 FLAT_COSINE = np.float32(1.0 - 1e-5)
 # Rays per yielded step: about 0.05–0.2 s on two cores, so a UI driving the steps stays
 # responsive and a cancel lands quickly.
-GROUP_RAYS = 2_000_000
-
-
-def fix_edge_origins(surface, texels, jitter_pool, jitter_choice, ray_origins):
-    """Footprint points that left their triangle, mirrored back inside and offset.
-
-    For texels whose footprint crosses a triangle edge, the in-plane move of the kernel can
-    leave the triangle; those rays get the point Cycles uses (mirror-repeat of the
-    barycentrics), offset on its own.  jitter_pool[jitter_choice]: (n, s, 2) the texels'
-    footprint offsets; ray_origins: (n, s, 3) float32, updated in place.
-    """
-    if surface.footprint_inside is None:
-        return
-    edge = np.flatnonzero(~surface.footprint_inside[texels])
-    if not len(edge):
-        return
-    index = edge + texels.start
-    jitter = jitter_pool[jitter_choice[edge]]
-    bary_axes = np.stack([surface.bary_dx[index], surface.bary_dy[index]], axis=1).astype(np.float32)
-    bary = np.matmul(jitter, bary_axes) + surface.barycentrics[index, None, :].astype(np.float32)
-    outside = np.flatnonzero((bary < 0.0).any(axis=2).any(axis=1))
-    if len(outside):
-        rows = edge[outside]
-        points = footprint_points(surface, index[outside], jitter[outside])
-        normals = np.broadcast_to(surface.geometric_normals[index[outside], None, :], points.shape)
-        ray_origins[rows] = offset_ray_origin(points.reshape(-1, 3), normals.reshape(-1, 3)).reshape(points.shape)
+STEP_RAYS = 2_000_000
 
 
 def work_item_rng(seed: int, stream: int, item: int):
@@ -71,12 +48,18 @@ def ao_brute_force(tracer, surface, samples: int, distance: float, seed: int = 0
             return done.value
 
 
+def texels_per_work_item(samples: int) -> int:
+    """Texels per work item: about RAYS_PER_WORK_ITEM rays, from the sample count only, so
+    the random streams (one per item), and the image, are the same for any thread count."""
+    return int(np.clip(RAYS_PER_WORK_ITEM // max(1, samples), 16, 16384))
+
+
 def ao_brute_force_steps(tracer, surface, samples: int, distance: float, seed: int = 0,
                          stream: int = 0, contact_tracer=None, should_stop=None):
     """AO per texel by tracing `samples` stratified cosine rays each, as steps.
 
-    A generator: yields the fraction done after each group of work items (one group is
-    ~2 M rays, a fraction of a second) and returns the (k,) float32 AO in [0, 1].
+    A generator: yields the fraction done every ~STEP_RAYS rays (a fraction of a second)
+    and returns the (k,) float32 AO in [0, 1].
 
     tracer: core.tracer.Tracer over every occluder.
     surface: core.texels.TexelSurface with k texels; rays start over each texel's footprint.
@@ -90,7 +73,8 @@ def ao_brute_force_steps(tracer, surface, samples: int, distance: float, seed: i
         return ao
     distance = np.float32(max(float(distance), 0.0))
     origins = offset_ray_origin(surface.positions, surface.geometric_normals)
-    items = [slice(s, min(s + TEXELS_PER_WORK_ITEM, count)) for s in range(0, count, TEXELS_PER_WORK_ITEM)]
+    per_item = texels_per_work_item(samples)
+    items = [slice(s, min(s + per_item, count)) for s in range(0, count, per_item)]
     # Directions below the geometric surface are only possible where the shading normal
     # tilts away from the face normal (smooth shading, custom normals); elsewhere skip the
     # test.  Flat faces differ by float rounding only, which tilts no sampled ray measurably.
@@ -99,11 +83,36 @@ def ao_brute_force_steps(tracer, surface, samples: int, distance: float, seed: i
         contact = texel_contact_states(contact_tracer, surface)
     else:
         contact = np.full(count, FREE, dtype=np.int8)
-
     if surface.position_dx is None:  # point samples (no footprint): the analytic tests
         axes = np.zeros((count, 2, 3), np.float32)
+        inside = np.ones(count, dtype=bool)
+        barycentrics = np.zeros((count, 3))
+        bary_axes = np.zeros((count, 2, 3))
+        corners = np.zeros((count, 3, 3), np.float32)
     else:
-        axes = np.stack([surface.position_dx, surface.position_dy], axis=1)  # (k, 2, 3)
+        axes = np.stack([surface.position_dx, surface.position_dy], axis=1)
+        inside = surface.footprint_inside
+        barycentrics = surface.barycentrics
+        bary_axes = np.stack([surface.bary_dx, surface.bary_dy], axis=1)
+        corners = surface.corners
+
+    # The stratified direction sets and footprint patterns are drawn once per object; each
+    # texel picks one of each at random and sees its directions through a randomly rotated
+    # frame, so its estimate is unbiased and neighbours never share a pattern.
+    pool_rng = work_item_rng(seed, stream, len(items))
+    direction_pool = stratified_cosine_hemisphere_local(DIRECTION_POOL_SIZE, samples, pool_rng)
+    jitter_pool = footprint_jitter_pool(samples, pool_rng, FOOTPRINT_WIDTH)
+    # Ray buffers are reused per thread: fresh arrays of this size cost as much in page
+    # faults as the kernel that fills them.
+    scratch = threading.local()
+
+    def ray_buffers(size):
+        if getattr(scratch, "size", 0) < size:
+            scratch.origins = np.empty((size, 3), np.float32)
+            scratch.directions = np.empty((size, 3), np.float32)
+            scratch.lengths = np.empty(size, np.float32)
+            scratch.size = size
+        return scratch.origins[:size], scratch.directions[:size], scratch.lengths[:size]
 
     def bake_item(index):
         if should_stop is not None and should_stop():
@@ -111,58 +120,46 @@ def ao_brute_force_steps(tracer, surface, samples: int, distance: float, seed: i
         texels = items[index]
         rng = work_item_rng(seed, stream, index)
         n = texels.stop - texels.start
-        direction_pool = stratified_cosine_hemisphere_local(DIRECTION_POOL_SIZE, samples, rng)
         frames = randomly_rotated_frames(surface.shading_normals[texels], rng)
         direction_choice = rng.integers(0, DIRECTION_POOL_SIZE, n)
-        jitter_pool = footprint_jitter_pool(samples, rng, FOOTPRINT_WIDTH)
         jitter_choice = rng.integers(0, len(jitter_pool), n)
-        ray_origins = np.empty((n * samples, 3), np.float32)
-        directions = np.empty((n * samples, 3), np.float32)
-        valid = np.empty(n * samples, np.bool_)
+        ray_origins, directions, lengths = ray_buffers(n * samples)
         fill_footprint_rays(origins[texels], axes[texels], frames, surface.geometric_normals[texels],
-                            tilted[texels], direction_pool, jitter_pool, direction_choice, jitter_choice,
-                            ray_origins, directions, valid)
-        ray_origins = ray_origins.reshape(n, samples, 3)
-        fix_edge_origins(surface, texels, jitter_pool, jitter_choice, ray_origins)
-        # Rays known blocked are not traced: below the geometric surface, or starting on
-        # another object (see core.contact).
+                            tilted[texels], inside[texels], barycentrics[texels], bary_axes[texels],
+                            corners[texels], direction_pool, jitter_pool, direction_choice, jitter_choice,
+                            distance, ray_origins, directions, lengths)
+        # Rays known blocked (starting on another object, see core.contact) are marked with
+        # SKIP_DISTANCE, which Embree reports as occluded without a traversal.
         state = contact[texels]
-        trace = valid.reshape(n, samples) if tilted[texels].any() else None
-        if (state != FREE).any():
-            if trace is None:
-                trace = np.ones((n, samples), dtype=bool)
-            trace[state == FULL] = False
-            partial = np.flatnonzero(state == PARTIAL)
-            if len(partial):
-                rows = partial + texels.start
-                offset = (origins[rows] - surface.positions[rows])[:, None, :]
-                points = (ray_origins[partial] - offset).reshape(-1, 3)
-                normals = np.repeat(surface.geometric_normals[rows], samples, axis=0)
-                trace[partial] &= ~points_in_contact(contact_tracer, points, normals).reshape(-1, samples)
+        lengths = lengths.reshape(n, samples)
+        lengths[state == FULL] = SKIP_DISTANCE
+        partial = np.flatnonzero(state == PARTIAL)
+        if len(partial):
+            rows = partial + texels.start
+            shift = np.repeat(origins[rows] - surface.positions[rows], samples, axis=0)
+            starts = ray_origins.reshape(n, samples, 3)[partial].reshape(-1, 3) - shift
+            normals = np.repeat(surface.geometric_normals[rows], samples, axis=0)
+            touching = points_in_contact(contact_tracer, starts, normals).reshape(-1, samples)
+            lengths[partial] = np.where(touching, SKIP_DISTANCE, lengths[partial])
         if distance <= 0.0:
-            blocked = np.zeros((n, samples), dtype=bool) if trace is None else ~trace
-        elif trace is None:
-            blocked = tracer.occluded(ray_origins.reshape(-1, 3), directions, distance,
-                                      parallel=False).reshape(n, samples)
+            blocked = lengths < 0.0
         else:
-            blocked = ~trace
-            flat = trace.reshape(-1)
-            blocked.reshape(-1)[flat] = tracer.occluded(
-                ray_origins.reshape(-1, 3)[flat], directions[flat], distance, parallel=False)
-        return 1.0 - blocked.mean(axis=1, dtype=np.float64)
+            blocked = tracer.occluded(ray_origins, directions, lengths.reshape(-1), parallel=False)
+        return 1.0 - blocked.reshape(n, samples).mean(axis=1, dtype=np.float64)
 
-    done = 0
-    # Submit in groups so progress and the stop flag are checked often, yet both threads
-    # always have work.
-    group = max(tracer.threads, (GROUP_RAYS // (TEXELS_PER_WORK_ITEM * max(1, samples))) // tracer.threads * tracer.threads)
-    for first in range(0, len(items), group):
+    # A sliding window of 2 items per thread keeps every thread busy (no barrier between
+    # groups); results are taken in item order, so the output does not depend on timing.
+    window = 2 * tracer.threads
+    done_rays = 0
+    next_report = STEP_RAYS
+    for index, value in tracer.imap_in_order(bake_item, range(len(items)), window):
+        if value is None:
+            raise BakeCancelled("bake cancelled")
+        ao[items[index]] = value
+        done_rays += (items[index].stop - items[index].start) * samples
+        if done_rays >= next_report or index == len(items) - 1:
+            next_report = done_rays + STEP_RAYS
+            yield (index + 1) / len(items)
         if should_stop is not None and should_stop():
             raise BakeCancelled("bake cancelled")
-        indices = list(range(first, min(first + group, len(items))))
-        for index, value in zip(indices, tracer.map_in_order(bake_item, indices)):
-            if value is None:
-                raise BakeCancelled("bake cancelled")
-            ao[items[index]] = value
-        done += len(indices)
-        yield done / len(items)
     return ao

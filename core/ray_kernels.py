@@ -1,43 +1,96 @@
 """Per-ray arithmetic in compiled loops (numba), for what NumPy cannot do fast enough.
 
 Tracing a short AO ray costs Embree ~25 ns; building its origin and direction with NumPy
-took 5–10 passes over the ray arrays, as long again.  One fused loop per ray writes both in
-~3 ns and releases the GIL, so it runs on the tracer's thread pool beside Embree.
-Compiled once and cached on disk (`cache=True`); the first compile takes a few seconds,
-measured by `make bench`.
+took 5–10 passes over the ray arrays, as long again.  One fused loop per ray writes the
+origin, direction and ray length in a few ns and releases the GIL, so it runs on the
+tracer's thread pool beside Embree.  Compiled once and cached on disk (`cache=True`);
+`warm_up` reports the compile time, which `make bench` prints.
 """
+
+import math
 
 import numpy as np
 from numba import njit
 
+from .ray_offset import FLOAT_SCALE, INT_SCALE, ORIGIN
 
-@njit(nogil=True, cache=True, fastmath=False)
-def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, direction_pool, jitter_pool,
-                        direction_choice, jitter_choice, out_origins, out_directions, out_valid):
-    """Origins over each texel's footprint and cosine directions in its frame.
+# A ray length that embreex reports as occluded without tracing (checked by a test): how a
+# ray known to be blocked (below the surface, starting on another object) is marked.
+SKIP_DISTANCE = np.float32(-1.0)
 
+
+@njit(nogil=True, cache=True, inline="always")
+def _offset_coordinate(x, n):
+    """One coordinate of core.ray_offset.offset_ray_origin: int(INT_SCALE·n) float32 ULPs
+    along n, or FLOAT_SCALE·n near zero."""
+    if abs(x) < ORIGIN:
+        return x + FLOAT_SCALE * n
+    ulps = int(INT_SCALE * n)
+    _, exponent = math.frexp(x)
+    return x + ulps * math.ldexp(1.0, exponent - 24)
+
+
+@njit(nogil=True, cache=True, inline="always")
+def _mirror_repeat(x, limit):
+    """Cycles' bake_clamp_mirror_repeat (see core.texels._mirror_repeat)."""
+    if limit < 1e-12:
+        limit = 1e-12
+    scaled = x / limit
+    whole = math.floor(scaled)
+    frac = scaled - whole
+    if int(whole) & 1:
+        frac = 1.0 - frac
+    return frac * limit
+
+
+@njit(nogil=True, cache=True)
+def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, barycentrics, bary_axes,
+                        corners, direction_pool, jitter_pool, direction_choice, jitter_choice, distance,
+                        out_origins, out_directions, out_distances):
+    """Origins over each texel's footprint, cosine directions in its frame, ray lengths.
+
+    Per texel i (n texels, s rays each):
     centres: (n, 3) float32 offset texel centres; axes: (n, 2, 3) float32 world step per
-    footprint unit in x and y; frames: (n, 3, 3) float32 rows = rotated tangent, bitangent,
-    normal; ground_normals: (n, 3) float32 geometric normals; tilted: (n,) bool (shading
-    normal differs from the face: test rays against the face).
-    direction_pool: (P, s, 3) float32 local directions; jitter_pool: (Q, s, 2) float32.
+    footprint unit in x and y; frames: (n, 3, 3) float32, rows = rotated tangent,
+    bitangent, normal; ground_normals: (n, 3) float32 geometric normals; tilted: (n,) bool,
+    the shading normal differs from the face (test each ray against the face); inside: (n,)
+    bool, the footprint lies in the triangle; barycentrics: (n, 3) float64; bary_axes:
+    (n, 2, 3) float64 barycentric step per footprint unit; corners: (n, 3, 3) float32.
+    direction_pool: (P, s, 3) float32 local directions; jitter_pool: (Q, s, 2) float32;
     direction_choice, jitter_choice: (n,) int64 pool rows per texel.
-    Writes out_origins, out_directions: (n * s, 3) float32 and out_valid: (n * s,) bool
-    (False for a direction below the geometric surface).
+    Writes out_origins, out_directions (n·s, 3) float32 and out_distances (n·s,) float32:
+    `distance`, or SKIP_DISTANCE for a direction below the geometric surface.
+
+    An origin moves the offset centre within the face's plane; where that leaves the
+    triangle (edge texels), the point is rebuilt from mirror-repeated barycentrics, as
+    Cycles does, and offset on its own.
     """
     n = centres.shape[0]
     s = direction_pool.shape[1]
     for i in range(n):
         pd = direction_choice[i]
         pj = jitter_choice[i]
-        cx, cy, cz = centres[i, 0], centres[i, 1], centres[i, 2]
+        g0, g1, g2 = ground_normals[i, 0], ground_normals[i, 1], ground_normals[i, 2]
         for j in range(s):
             r = i * s + j
             jx = jitter_pool[pj, j, 0]
             jy = jitter_pool[pj, j, 1]
-            out_origins[r, 0] = cx + jx * axes[i, 0, 0] + jy * axes[i, 1, 0]
-            out_origins[r, 1] = cy + jx * axes[i, 0, 1] + jy * axes[i, 1, 1]
-            out_origins[r, 2] = cz + jx * axes[i, 0, 2] + jy * axes[i, 1, 2]
+            moved = True
+            if not inside[i]:
+                b0 = barycentrics[i, 0] + jx * bary_axes[i, 0, 0] + jy * bary_axes[i, 1, 0]
+                b1 = barycentrics[i, 1] + jx * bary_axes[i, 0, 1] + jy * bary_axes[i, 1, 1]
+                b2 = barycentrics[i, 2] + jx * bary_axes[i, 0, 2] + jy * bary_axes[i, 1, 2]
+                if b0 < 0.0 or b1 < 0.0 or b2 < 0.0:
+                    u = _mirror_repeat(b0, 1.0)
+                    v = _mirror_repeat(b1, 1.0 - u)
+                    w = 1.0 - u - v
+                    for k in range(3):
+                        p = u * corners[i, 0, k] + v * corners[i, 1, k] + w * corners[i, 2, k]
+                        out_origins[r, k] = _offset_coordinate(np.float32(p), ground_normals[i, k])
+                    moved = False
+            if moved:
+                for k in range(3):
+                    out_origins[r, k] = centres[i, k] + jx * axes[i, 0, k] + jy * axes[i, 1, k]
             lx = direction_pool[pd, j, 0]
             ly = direction_pool[pd, j, 1]
             lz = direction_pool[pd, j, 2]
@@ -47,11 +100,10 @@ def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, direction
             out_directions[r, 0] = dx
             out_directions[r, 1] = dy
             out_directions[r, 2] = dz
-            if tilted[i]:
-                out_valid[r] = (dx * ground_normals[i, 0] + dy * ground_normals[i, 1]
-                                + dz * ground_normals[i, 2]) > 0.0
+            if tilted[i] and dx * g0 + dy * g1 + dz * g2 <= 0.0:
+                out_distances[r] = SKIP_DISTANCE
             else:
-                out_valid[r] = True
+                out_distances[r] = distance
 
 
 def warm_up():
@@ -62,7 +114,9 @@ def warm_up():
     f3 = np.zeros((1, 3), np.float32)
     fill_footprint_rays(
         f3, np.zeros((1, 2, 3), np.float32), np.zeros((1, 3, 3), np.float32), f3, np.zeros(1, np.bool_),
+        np.ones(1, np.bool_), np.zeros((1, 3)), np.zeros((1, 2, 3)), np.zeros((1, 3, 3), np.float32),
         np.zeros((1, 1, 3), np.float32), np.zeros((1, 1, 2), np.float32), np.zeros(1, np.int64),
-        np.zeros(1, np.int64), np.zeros((1, 3), np.float32), np.zeros((1, 3), np.float32), np.zeros(1, np.bool_),
+        np.zeros(1, np.int64), np.float32(1.0), np.zeros((1, 3), np.float32), np.zeros((1, 3), np.float32),
+        np.zeros(1, np.float32),
     )
     return time.perf_counter() - start

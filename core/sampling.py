@@ -77,19 +77,6 @@ def orthonormal_basis(normals):
     return tangents.astype(np.float32), bitangents.astype(np.float32)
 
 
-def local_to_world(local_dirs, normals):
-    """Rotate local directions (z = normal) into world space.
-
-    local_dirs: (n, s, 3) float32; normals: (n, 3) float32.  Returns (n, s, 3) float32.
-    """
-    t, b = orthonormal_basis(normals)
-    return (
-        local_dirs[..., 0:1] * t[:, None, :]
-        + local_dirs[..., 1:2] * b[:, None, :]
-        + local_dirs[..., 2:3] * normals[:, None, :]
-    ).astype(np.float32)
-
-
 def randomly_rotated_frames(normals, rng):
     """Per-point frames (tangent', bitangent', normal), turned about the normal by a uniform
     random angle.
@@ -116,35 +103,17 @@ def randomly_rotated_frames(normals, rng):
 DIRECTION_POOL_SIZE = 32
 
 
-def stratified_cosine_directions(normals, samples: int, rng):
-    """`samples` stratified cosine-weighted world directions around each normal.
-
-    normals: (n, 3) float32 unit.  Returns (n, samples, 3) float32 unit directions.
-    Each point gets one of DIRECTION_POOL_SIZE jittered M×N sets, in a frame randomly
-    rotated about its normal (see randomly_rotated_frames).
-    """
-    pool = stratified_cosine_hemisphere_local(DIRECTION_POOL_SIZE, samples, rng)
-    frames = randomly_rotated_frames(normals, rng)
-    choice = rng.integers(0, DIRECTION_POOL_SIZE, len(normals))
-    return np.matmul(pool[choice], frames)
-
-
 def footprint_jitter_pool(samples: int, rng, width: float = 1.0):
-    """(8 · DIRECTION_POOL_SIZE, samples, 2) float32 uniform offsets in [−width/2, width/2)²:
-    random patterns under the eight symmetries of the square (swap the axes, flip either),
-    which gives 8× as many distinct patterns for the random numbers of one."""
-    pool = (rng.random((DIRECTION_POOL_SIZE, samples, 2), dtype=np.float32) - np.float32(0.5)) * np.float32(width)
+    """(8 · DIRECTION_POOL_SIZE, samples, 2) float32 offsets in [−width/2, width/2)².
+
+    Each pattern is a Latin hypercube (every x and every y stratum of 1/samples holds one
+    offset, paired by a random permutation), so footprint noise falls like stratified
+    noise; the eight symmetries of the square (swap the axes, flip either) give 8× as many
+    distinct patterns for the random numbers of one.  The pairing with direction strata is
+    random too, so positions and directions stay uncorrelated.
+    """
+    xi = rng.random((DIRECTION_POOL_SIZE, samples, 2), dtype=np.float32)
+    order = np.argsort(rng.random((DIRECTION_POOL_SIZE, samples, 2)), axis=1).astype(np.float32)
+    pool = ((order + xi) / np.float32(samples) - np.float32(0.5)) * np.float32(width)
     flips = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.float32)[:, None, None, :]
     return np.concatenate([pool * flips, pool[..., ::-1] * flips]).reshape(-1, samples, 2)
-
-
-def footprint_jitter(count: int, samples: int, rng, width: float = 1.0):
-    """Sub-texel offsets in [−width/2, width/2)² for `samples` footprint samples of `count`
-    texels.
-
-    Each texel takes one of 8 × DIRECTION_POOL_SIZE patterns (uniform patterns under the
-    square's symmetries), so neighbouring texels never share one, while the per-ray cost is
-    a single gather.  Returns (count, samples, 2) float32.
-    """
-    patterns = footprint_jitter_pool(samples, rng, width)
-    return patterns[rng.integers(0, len(patterns), count)]

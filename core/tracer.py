@@ -81,6 +81,40 @@ class Tracer:
             return [func(item) for item in items]
         return list(self._pool.map(func, items))
 
+    def imap_in_order(self, func, items, window: int):
+        """Yield (item, func(item)) in item order, keeping up to `window` items in flight.
+
+        Unlike map_in_order there is no barrier between groups: a new item starts as soon
+        as the oldest one is taken.
+        """
+        items = list(items)
+        if self._pool is None:
+            for item in items:
+                yield item, func(item)
+            return
+        from collections import deque
+
+        pending = deque()
+        feed = iter(items)
+        try:
+            for item in feed:
+                pending.append((item, self._pool.submit(func, item)))
+                if len(pending) >= window:
+                    break
+            while pending:
+                item, future = pending.popleft()
+                result = future.result()
+                for nxt in feed:
+                    pending.append((nxt, self._pool.submit(func, nxt)))
+                    break
+                yield item, result
+        finally:
+            for _, future in pending:
+                future.cancel()
+            for _, future in pending:
+                if not future.cancelled():
+                    future.result()
+
     def occluded(self, origins, directions, max_distances, parallel=True):
         """Any hit within (0, max_distance] along each ray.
 
@@ -94,7 +128,10 @@ class Tracer:
             return result
         origins = np.ascontiguousarray(origins, dtype=np.float32)
         directions = np.ascontiguousarray(directions, dtype=np.float32)
-        tfar = np.array(np.broadcast_to(np.asarray(max_distances, dtype=np.float32), (count,)))
+        tfar = np.asarray(max_distances, dtype=np.float32)
+        if tfar.shape != (count,) or not tfar.flags.c_contiguous or not tfar.flags.writeable:
+            # embreex wants a writable float32 buffer (it never writes an occlusion query's).
+            tfar = np.array(np.broadcast_to(tfar, (count,)))
 
         def trace(batch):
             ids = self._scene.run(
