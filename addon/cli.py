@@ -13,7 +13,6 @@ import time
 
 from ..core.bake import LIGHTING_MODES, METHODS, BakeSettings, build_report, write_lightmaps, write_report
 from ..core.errors import BakeCancelled, GIBakeError
-from .export import scene_ao_distance  # noqa: F401  (scripts and the bench import it from here)
 
 EXIT_OK = 0
 EXIT_USAGE = 2
@@ -69,7 +68,7 @@ def bake_loaded_file(args, started_at, load_seconds=0.0) -> int:
     """Bake the file bpy has loaded, with parsed args.  Returns an exit code."""
     import bpy
 
-    from .export import store_unwrap
+    from .export import scene_ao_distance, store_unwrap
     from .job import BakeJob
 
     scene = bpy.context.scene

@@ -7,7 +7,7 @@ themselves touch nothing in bpy and can be driven from a modal timer.
 
 import time
 
-from ..core.bake import BakeResult, bake_steps
+from ..core.bake import BakeResult, SceneLights, bake_steps
 from ..core.geometry import build_scene_geometry
 from .export import export_scene, resolve_targets
 
@@ -29,6 +29,15 @@ class BakeJob:
             targets = resolve_targets(context, object_names)
             self.instances, self.targets = export_scene(context, targets, uv_map, force_unwrap=force_unwrap)
             self.geometry = build_scene_geometry(self.instances)
+            self.scene_lights = SceneLights()
+            if settings.lighting != "ao":
+                from .export_lights import export_lights, export_world
+
+                log = self.result.log
+                self.scene_lights = SceneLights(
+                    export_lights(context.evaluated_depsgraph_get(), self.geometry.origin_shift, log),
+                    export_world(context.scene, log),
+                )
         self.resolutions = {}
         if resolution_for is not None:
             self.resolutions = {t.instance_index: int(resolution_for(t.object)) for t in self.targets}
@@ -40,7 +49,7 @@ class BakeJob:
     def steps(self, should_stop=None):
         """Yields (fraction, message); afterwards `self.result.lightmaps` follows `self.targets`."""
         return bake_steps(self.geometry, self.target_indices, self.settings, self.result,
-                          should_stop=should_stop, resolutions=self.resolutions)
+                          should_stop=should_stop, resolutions=self.resolutions, scene_lights=self.scene_lights)
 
     def elapsed(self) -> float:
         return time.perf_counter() - self.started_at

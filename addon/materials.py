@@ -62,8 +62,8 @@ def _socket(sockets, identifier):
 def add_lightmap_nodes(material, image, uv_map: str, lighting: str):
     """Add the lightmap to a node material (replacing an earlier gibake set-up).
 
-    Returns the number of BSDF colour inputs it now drives (0: nothing to multiply, the
-    image node is still added so Eevee and the viewport can show it).
+    Returns the number of BSDF colour inputs it now drives (0: nothing to multiply, or a
+    lighting other than AO; the image node is still added so it can be previewed).
     """
     remove_lightmap_nodes(material)
     had_nodes = bool(material.use_nodes)
@@ -87,7 +87,9 @@ def add_lightmap_nodes(material, image, uv_map: str, lighting: str):
     tree.links.new(uv_node.outputs["UV"], tex.inputs["Vector"])
     added = [uv_node, tex]
     replaced = []
-    for i, bsdf in enumerate(bsdfs):
+    # AO multiplies the diffuse colour.  Light maps (DIRECT, ...) are added as an image node
+    # for now; wiring them in as the diffuse lighting comes with the indirect bake.
+    for i, bsdf in enumerate(bsdfs if lighting == "AO" else []):
         colour = bsdf.inputs[COLOUR_INPUTS[bsdf.type]]
         mix = tree.nodes.new("ShaderNodeMix")
         mix.data_type = "RGBA"
@@ -168,7 +170,9 @@ def hook_lightmap(obj, image, uv_map, lighting, all_users, log):
                         f"'{obj.name}' got its own copy '{copy.name}' to show its lightmap")
             material = copy
         bsdf_count = add_lightmap_nodes(material, image, uv_map, lighting)
-        if bsdf_count == 0:
+        if lighting != "AO":
+            log.info(f"material '{material.name}': the {lighting.lower()} lightmap was added as an image node")
+        elif bsdf_count == 0:
             log.warning(f"material '{material.name}' has no Principled or Diffuse BSDF; the lightmap node "
                         "was added but multiplies nothing")
         changed.append(material)

@@ -9,6 +9,7 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, Po
 
 LIGHTING_ITEMS = [
     ("AO", "Ambient Occlusion", "Occlusion within the AO distance, 1 = unoccluded"),
+    ("DIRECT", "Direct Light", "Irradiance / π from lights and the world, as Cycles' Diffuse bake (Direct, no Color)"),
 ]
 METHOD_ITEMS = [
     ("BRUTE", "Brute Force", "Monte Carlo reference: every texel traces all its rays"),

@@ -582,7 +582,7 @@ def cycles_bake(target_names, images, samples, seed, repeats=1):
 def bench_scene(name, work_dir, samples_list, reference_samples, threads, repeats):
     import bpy
 
-    from gibake.addon.cli import scene_ao_distance
+    from gibake.addon.export import scene_ao_distance
 
     source = os.path.join(SAMPLE_DIR, name + ".blend")
     log(f"{name}: storing the shared '{UV_MAP}' unwrap")

@@ -17,16 +17,18 @@ import numpy as np
 
 from . import memory
 from .ao import ao_brute_force_steps
+from .direct import direct_light_steps
 from .contact import overlapping_instances
 from .dilate import dilate
 from .errors import BakeCancelled, BakeInputError
+from .lights import SunLight
 from .images import write_image
 from .log import BakeLog
 from .texels import rasterize_texels, texel_surface
 from .tracer import Tracer, default_thread_count
 from .unwrap import unwrap_xatlas
 
-LIGHTING_MODES = ("ao",)
+LIGHTING_MODES = ("ao", "direct")
 METHODS = ("brute",)
 STAGES = ("load", "export", "unwrap", "texels", "trace", "post", "write")
 
@@ -127,12 +129,30 @@ def check_resolution(resolution, name=None):
         )
 
 
+@dataclass
+class SceneLights:
+    """What lights a scene: core.lights lights (scene space) and a uniform world or None."""
+
+    lights: list = field(default_factory=list)
+    world: object = None
+
+    @property
+    def is_dark(self) -> bool:
+        world_dark = self.world is None or not np.any(self.world.radiance > 0)
+        return world_dark and not any(np.any(_light_power(light) > 0) for light in self.lights)
+
+
+def _light_power(light):
+    return light.strength if isinstance(light, SunLight) else light.power
+
+
 def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeResult,
-               should_stop=None, cache_dir=None, resolutions=None):
+               should_stop=None, cache_dir=None, resolutions=None, scene_lights=None):
     """Bake every target; yields (fraction in [0, 1], message) between units of work.
 
     geometry: core.geometry.SceneGeometry; target_indices: instance indices to bake.
     resolutions: optional {instance index: texels per side} overriding settings.resolution.
+    scene_lights: SceneLights, needed for every lighting but AO.
     Fills `result.lightmaps` in target order.  Raises BakeCancelled when should_stop()
     turns True, BakeInputError for targets that cannot be baked.
     """
@@ -143,6 +163,9 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
         check_resolution(resolutions[index], geometry.instances[index].name)
     if target_indices:
         check_memory(max(resolutions[i] for i in target_indices))
+    scene_lights = scene_lights or SceneLights()
+    if settings.lighting != "ao" and scene_lights.is_dark:
+        result.log.warning("the scene has no light at all (no lights, black world): lightmaps are black")
     timer = result.timer
 
     def stop_check():
@@ -196,16 +219,23 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
                     contact_tracer = Tracer(geometry.vertices, tri, 1)
             message = f"tracing {lightmap.name}"
             yield (done_work / total_work, message)
-            steps = ao_brute_force_steps(
-                tracer, surface, settings.samples, settings.ao_distance, settings.seed,
-                stream=order, contact_tracer=contact_tracer, should_stop=should_stop,
-            )
+            if settings.lighting == "ao":
+                steps = ao_brute_force_steps(
+                    tracer, surface, settings.samples, settings.ao_distance, settings.seed,
+                    stream=order, contact_tracer=contact_tracer, should_stop=should_stop,
+                )
+            else:
+                world = None if scene_lights.world is None else scene_lights.world.radiance
+                steps = direct_light_steps(
+                    tracer, surface, scene_lights.lights, world, settings.samples, settings.seed,
+                    stream=order, contact_tracer=contact_tracer, should_stop=should_stop,
+                )
             while True:
                 with timer.stage("trace"):
                     try:
                         fraction = next(steps)
                     except StopIteration as finished:
-                        ao = finished.value
+                        values = finished.value
                         break
                 yield ((done_work + fraction * texels.count) / total_work, message)
             with timer.stage("trace"):
@@ -214,7 +244,7 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
                     contact_tracer.close()
             with timer.stage("post"):
                 image = np.zeros((res * res, 4), dtype=np.float32)
-                image[texels.texel_index, :3] = ao[:, None]
+                image[texels.texel_index, :3] = values.reshape(len(values), -1)
                 image[texels.texel_index, 3] = 1.0
                 image = image.reshape(res, res, 4)
                 mask = texels.coverage_mask()
@@ -233,10 +263,11 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
 
 
 def bake(geometry, target_indices, settings: BakeSettings, should_stop=None, cache_dir=None,
-         resolutions=None) -> BakeResult:
+         resolutions=None, scene_lights=None) -> BakeResult:
     """Run `bake_steps` to the end; returns the BakeResult."""
     result = BakeResult()
-    for _ in bake_steps(geometry, target_indices, settings, result, should_stop, cache_dir, resolutions):
+    for _ in bake_steps(geometry, target_indices, settings, result, should_stop, cache_dir, resolutions,
+                        scene_lights):
         pass
     return result
 

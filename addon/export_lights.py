@@ -1,0 +1,85 @@
+"""Light export: the evaluated depsgraph's lights and the world → core.lights objects.
+
+Values are Blender's own (colour × power in W, sun strength in W/m², radii, angles); the
+conversion to radiance lives in core.lights, next to the formulas that use it.
+"""
+
+import numpy as np
+
+from ..core.lights import AreaLight, PointLight, SpotLight, SunLight, WorldLight
+
+
+def _matrix(matrix_world):
+    return np.array([list(row) for row in matrix_world], dtype=np.float64)
+
+
+def _unit(v):
+    v = np.asarray(v, dtype=np.float64)
+    n = np.linalg.norm(v)
+    return v / n if n > 0 else v
+
+
+def export_lights(depsgraph, origin_shift, log):
+    """Every light that a Cycles bake would use, in scene space (world − origin_shift).
+
+    Skipped, as Cycles skips them: lights hidden from render and lights whose diffuse ray
+    visibility is off.  Returns a list of core.lights lights.
+    """
+    lights = []
+    for inst in depsgraph.object_instances:
+        obj = inst.object
+        if obj.type != "LIGHT":
+            continue
+        original = obj.original
+        if original.hide_render or not getattr(obj, "visible_diffuse", True):
+            continue
+        data = obj.data
+        matrix = _matrix(inst.matrix_world)
+        power = np.array(data.color[:3], dtype=np.float64) * float(data.energy)
+        position = matrix[:3, 3] - origin_shift
+        down = _unit(-matrix[:3, 2])  # lights point along their local −Z
+        shadow = bool(getattr(data, "use_shadow", True))
+        if data.type == "POINT":
+            lights.append(PointLight(obj.name, position, float(data.shadow_soft_size), power, shadow))
+        elif data.type == "SPOT":
+            lights.append(SpotLight(obj.name, position, float(data.shadow_soft_size), power, shadow,
+                                    direction=down, spot_size=float(data.spot_size),
+                                    spot_blend=float(data.spot_blend)))
+        elif data.type == "SUN":
+            lights.append(SunLight(obj.name, down, power, float(data.angle), shadow))
+        elif data.type == "AREA":
+            size_x = float(data.size)
+            size_y = float(data.size_y) if data.shape in ("RECTANGLE", "ELLIPSE") else size_x
+            lights.append(AreaLight(obj.name, position, matrix[:3, 0] * 0.5 * size_x, matrix[:3, 1] * 0.5 * size_y,
+                                    down, data.shape, power, shadow))
+        else:
+            log.warning(f"light '{obj.name}' of type {data.type} is not supported and was skipped")
+    return lights
+
+
+def export_world(scene, log):
+    """The world as a uniform sky (colour × strength), or None for a black or missing world.
+
+    A world whose Background colour is driven by nodes (an environment texture) cannot be
+    evaluated yet: it is reported, and its Background colour input's own value is used.
+    """
+    world = scene.world
+    if world is None:
+        return None
+    if not world.use_nodes or world.node_tree is None:
+        radiance = np.array(world.color[:3], dtype=np.float64)
+        return WorldLight(radiance) if radiance.any() else None
+    output = next((n for n in world.node_tree.nodes if n.type == "OUTPUT_WORLD" and n.is_active_output), None)
+    if output is None or not output.inputs["Surface"].is_linked:
+        return None
+    background = output.inputs["Surface"].links[0].from_node
+    if background.type != "BACKGROUND":
+        log.warning(f"world '{world.name}': a {background.type.lower()} node feeds the output; "
+                    "only a Background node is understood, the world is treated as black")
+        return None
+    colour, strength = background.inputs["Color"], background.inputs["Strength"]
+    if colour.is_linked or strength.is_linked:
+        log.warning(f"world '{world.name}': its Background colour or strength is driven by nodes, "
+                    "which gibake cannot evaluate yet; using the inputs' own values")
+    radiance = np.array(colour.default_value[:3], dtype=np.float64) * float(strength.default_value)
+    return WorldLight(radiance) if radiance.any() else None

@@ -1,0 +1,164 @@
+"""Light sources in Blender's units, and how much light each gives a surface point.
+
+Blender's numbers are converted exactly as Cycles converts them, so a gibake lightmap and a
+Cycles bake of the same file agree (tests/test_cycles_direct.py bakes both):
+
+* point (and spot) of power P [W] and radius r: radiant intensity P / (4π) W/sr; with a
+  radius, a disk of radius r facing the receiver with radiance P / (4π · π r²), so the
+  irradiance at distance d is P / (4π (d² + r²)) at normal incidence.  (Measured against
+  Cycles 4.5: a sphere's P / (4π d²) is 1.2 % too bright 1.6 m from a 0.2 m light; the
+  facing disk matches within noise.)
+* spot: a point light whose emission is cut to a cone of full angle `spot_size`, with
+  Cycles' smoothstep edge over the fraction `spot_blend` of (1 − cos ½ spot_size).
+* sun of strength S [W/m²]: irradiance S at normal incidence, from a disk of angular
+  diameter `angle`.
+* area of power P [W] and area A (square, rectangle, disk, ellipse): radiance P / (π A),
+  one-sided, emitting along the light's local −Z (so it emits exactly P watts).
+* world of colour C and strength k: a uniform sky of radiance C·k.
+
+Colours are linear RGB; powers multiply the colour.  Every function here is pure NumPy.
+"""
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+
+
+@dataclass
+class PointLight:
+    """position (3,) float64 world; radius ≥ 0; power (3,) W per channel (colour × energy)."""
+
+    name: str
+    position: np.ndarray
+    radius: float
+    power: np.ndarray
+    casts_shadow: bool = True
+
+
+@dataclass
+class SpotLight(PointLight):
+    """A point light limited to a cone around `direction` (unit (3,), where it points)."""
+
+    direction: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, -1.0]))
+    spot_size: float = math.pi / 4.0
+    spot_blend: float = 0.15
+
+
+@dataclass
+class SunLight:
+    """direction (3,) unit, *toward* which the light travels; strength (3,) W/m²;
+    angle: angular diameter in radians."""
+
+    name: str
+    direction: np.ndarray
+    strength: np.ndarray
+    angle: float
+    casts_shadow: bool = True
+
+
+@dataclass
+class AreaLight:
+    """centre (3,); axis_u, axis_v (3,) half-extent vectors in the light's plane; normal (3,)
+    unit emission direction (the light's −Z); shape 'SQUARE', 'RECTANGLE', 'DISK' or
+    'ELLIPSE'; power (3,) W."""
+
+    name: str
+    centre: np.ndarray
+    axis_u: np.ndarray
+    axis_v: np.ndarray
+    normal: np.ndarray
+    shape: str
+    power: np.ndarray
+    casts_shadow: bool = True
+
+    @property
+    def area(self) -> float:
+        full = 4.0 * float(np.linalg.norm(self.axis_u) * np.linalg.norm(self.axis_v))
+        return full * (math.pi / 4.0 if self.shape in ("DISK", "ELLIPSE") else 1.0)
+
+    @property
+    def radiance(self):
+        # A one-sided Lambertian emitter of radiance L and area A emits π L A watts.
+        return self.power / (math.pi * max(self.area, 1e-30))
+
+
+@dataclass
+class WorldLight:
+    """A uniform sky: radiance (3,) = colour × strength."""
+
+    radiance: np.ndarray
+
+
+def point_radiant_intensity(power):
+    """W/sr of a point or spot light of `power` W (Cycles: strength / (4π))."""
+    return np.asarray(power, dtype=np.float64) / (4.0 * math.pi)
+
+
+def spot_attenuation(light: SpotLight, to_receiver):
+    """Cycles' spot cone: smoothstep over the blend band inside cos(½ spot_size).
+
+    to_receiver: (..., 3) unit vectors from the light to the receiver.  Returns (...,).
+    """
+    cos_half = math.cos(0.5 * light.spot_size)
+    cosine = to_receiver @ np.asarray(light.direction, dtype=np.float64)
+    smooth = (1.0 - cos_half) * light.spot_blend
+    if smooth <= 0.0:
+        return (cosine > cos_half).astype(np.float64)
+    t = np.clip((cosine - cos_half) / smooth, 0.0, 1.0)
+    return t * t * (3.0 - 2.0 * t)
+
+
+def sample_facing_disk(centre, radius, receivers, u1, u2):
+    """Uniform points on the disk of `radius` around `centre` that faces each receiver.
+
+    receivers: (m, 3).  Returns (points (m, 3), disk normals toward the receivers (m, 3)).
+    """
+    from .sampling import orthonormal_basis
+
+    toward = receivers - centre
+    toward /= np.maximum(np.linalg.norm(toward, axis=1, keepdims=True), 1e-30)
+    t, b = orthonormal_basis(toward.astype(np.float32))
+    r = radius * np.sqrt(u1)
+    phi = 2.0 * math.pi * u2
+    points = centre + (r * np.cos(phi))[:, None] * t + (r * np.sin(phi))[:, None] * b
+    return points, toward
+
+
+def sample_sphere_cone(to_centre, distance, radius, u1, u2):
+    """Directions toward a sphere, uniform in the cone it subtends.
+
+    to_centre: (..., 3) unit; distance, radius: (...,) / scalar; u1, u2: (...,) uniforms.
+    Returns (directions (..., 3) unit, cone solid angle (...,), distance to the sphere along
+    each direction (...,)).  Inside the sphere the cone is the whole sphere of directions.
+    """
+    sin_max = np.clip(radius / np.maximum(distance, 1e-30), 0.0, 1.0)
+    cos_max = np.sqrt(np.maximum(0.0, 1.0 - sin_max * sin_max))
+    cos_t = 1.0 - u1 * (1.0 - cos_max)
+    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t * cos_t))
+    phi = 2.0 * math.pi * u2
+    from .sampling import orthonormal_basis
+
+    flat = to_centre.reshape(-1, 3).astype(np.float32)
+    t, b = orthonormal_basis(flat)
+    t = t.reshape(to_centre.shape).astype(np.float64)
+    b = b.reshape(to_centre.shape).astype(np.float64)
+    directions = (sin_t * np.cos(phi))[..., None] * t + (sin_t * np.sin(phi))[..., None] * b \
+        + cos_t[..., None] * to_centre
+    solid_angle = 2.0 * math.pi * (1.0 - cos_max)
+    # Distance to the sphere's near surface along the direction (ray–sphere, near root).
+    proj = distance * cos_t
+    disc = np.maximum(0.0, radius * radius - (distance * distance - proj * proj))
+    hit = np.maximum(proj - np.sqrt(disc), 0.0)
+    return directions, solid_angle, hit
+
+
+def sample_area_light(light: AreaLight, u1, u2):
+    """Uniform points on the light's surface: (..., 3) float64."""
+    if light.shape in ("DISK", "ELLIPSE"):
+        r = np.sqrt(u1)
+        phi = 2.0 * math.pi * u2
+        a, b = r * np.cos(phi), r * np.sin(phi)
+    else:
+        a, b = 2.0 * u1 - 1.0, 2.0 * u2 - 1.0
+    return light.centre + a[..., None] * light.axis_u + b[..., None] * light.axis_v

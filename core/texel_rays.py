@@ -1,0 +1,155 @@
+"""Rays from texels: footprint origins, stratified cosine directions, known-blocked marks.
+
+Shared by every estimator that starts rays at lightmap texels (AO, direct light, gathers):
+origins spread over each texel's footprint (Cycles' box filter, see core.texels), cosine
+directions around the shading normal from stratified sets in randomly rotated frames, and
+SKIP_DISTANCE on rays known to be blocked (below the geometric surface, or starting on
+another object: see core.contact).  Work is cut into items of ~RAYS_PER_WORK_ITEM rays,
+each with its own random stream, so results do not depend on the thread count.
+"""
+
+import threading
+
+import numpy as np
+
+from .contact import FREE, FULL, PARTIAL, points_in_contact, texel_contact_states
+from .ray_kernels import SKIP_DISTANCE, fill_footprint_rays
+from .ray_offset import offset_ray_origin
+from .sampling import (
+    DIRECTION_POOL_SIZE, footprint_jitter_pool, randomly_rotated_frames, stratified_cosine_hemisphere_local,
+)
+from .texels import FOOTPRINT_WIDTH
+
+# Rays per work item (one random stream each): enough that per-item set-up is negligible,
+# few enough that two threads share even a small object.
+RAYS_PER_WORK_ITEM = 262_144
+# Shading and face normals closer than this cosine (0.26°) count as the same direction.
+FLAT_COSINE = np.float32(1.0 - 1e-5)
+
+
+def work_item_rng(seed: int, stream: int, item: int):
+    """The random generator of one work item: independent streams by (seed, stream, item)."""
+    return np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, stream, item])))
+
+
+def texels_per_work_item(samples: int) -> int:
+    """Texels per work item: about RAYS_PER_WORK_ITEM rays, from the sample count only, so
+    the random streams (one per item), and the image, are the same for any thread count."""
+    return int(np.clip(RAYS_PER_WORK_ITEM // max(1, samples), 16, 16384))
+
+
+class TexelRays:
+    """Ray generation for the k texels of one TexelSurface, `samples` rays per texel.
+
+    contact_tracer: Tracer over the *other* objects near this one (core.contact), or None.
+    stream: distinguishes objects (and estimators) in the random streams.
+    """
+
+    def __init__(self, surface, samples: int, seed: int = 0, stream: int = 0, contact_tracer=None):
+        self.surface = surface
+        self.samples = int(samples)
+        self.seed = seed
+        self.stream = stream
+        self.contact_tracer = contact_tracer
+        count = len(surface.positions)
+        self.count = count
+        per_item = texels_per_work_item(self.samples)
+        self.items = [slice(s, min(s + per_item, count)) for s in range(0, count, per_item)]
+        self.origins = offset_ray_origin(surface.positions, surface.geometric_normals)
+        # Directions below the geometric surface are only possible where the shading normal
+        # tilts away from the face normal (smooth shading, custom normals).  Flat faces
+        # differ by float rounding only, which tilts no sampled ray measurably.
+        self.tilted = np.einsum("nk,nk->n", surface.shading_normals, surface.geometric_normals) < FLAT_COSINE
+        self.contact = (texel_contact_states(contact_tracer, surface) if contact_tracer is not None
+                        else np.full(count, FREE, dtype=np.int8))
+        if surface.position_dx is None:  # point samples (no footprint): the analytic tests
+            self.axes = np.zeros((count, 2, 3), np.float32)
+            self.inside = np.ones(count, dtype=bool)
+            self.barycentrics = np.zeros((count, 3))
+            self.bary_axes = np.zeros((count, 2, 3))
+            self.corners = np.zeros((count, 3, 3), np.float32)
+        else:
+            self.axes = np.stack([surface.position_dx, surface.position_dy], axis=1)
+            self.inside = surface.footprint_inside
+            self.barycentrics = surface.barycentrics
+            self.bary_axes = np.stack([surface.bary_dx, surface.bary_dy], axis=1)
+            self.corners = surface.corners
+        # The stratified direction sets and footprint patterns are drawn once per object;
+        # each texel picks one of each at random and sees its directions through a randomly
+        # rotated frame, so its estimate is unbiased and neighbours never share a pattern.
+        pool_rng = work_item_rng(seed, stream, len(self.items))
+        self.direction_pool = stratified_cosine_hemisphere_local(DIRECTION_POOL_SIZE, self.samples, pool_rng)
+        self.jitter_pool = footprint_jitter_pool(self.samples, pool_rng, FOOTPRINT_WIDTH)
+        # Ray buffers are reused per thread: fresh arrays of this size cost as much in page
+        # faults as the kernel that fills them.
+        self._scratch = threading.local()
+
+    def _buffers(self, size):
+        scratch = self._scratch
+        if getattr(scratch, "size", 0) < size:
+            scratch.origins = np.empty((size, 3), np.float32)
+            scratch.directions = np.empty((size, 3), np.float32)
+            scratch.lengths = np.empty(size, np.float32)
+            scratch.size = size
+        return scratch.origins[:size], scratch.directions[:size], scratch.lengths[:size]
+
+    def item_rays(self, index, distance):
+        """Rays of work item `index`: (texels slice, origins (n·s, 3), directions (n·s, 3),
+        lengths (n·s,) = distance or SKIP_DISTANCE, rng for any further sampling).
+
+        The arrays are per-thread scratch space, valid until this thread's next call.
+        """
+        surface, samples = self.surface, self.samples
+        texels = self.items[index]
+        rng = work_item_rng(self.seed, self.stream, index)
+        n = texels.stop - texels.start
+        frames = randomly_rotated_frames(surface.shading_normals[texels], rng)
+        direction_choice = rng.integers(0, DIRECTION_POOL_SIZE, n)
+        jitter_choice = rng.integers(0, len(self.jitter_pool), n)
+        origins, directions, lengths = self._buffers(n * samples)
+        fill_footprint_rays(self.origins[texels], self.axes[texels], frames, surface.geometric_normals[texels],
+                            self.tilted[texels], self.inside[texels], self.barycentrics[texels],
+                            self.bary_axes[texels], self.corners[texels], self.direction_pool, self.jitter_pool,
+                            direction_choice, jitter_choice, np.float32(distance), origins, directions, lengths)
+        state = self.contact[texels]
+        by_texel = lengths.reshape(n, samples)
+        by_texel[state == FULL] = SKIP_DISTANCE
+        partial = np.flatnonzero(state == PARTIAL)
+        if len(partial):
+            rows = partial + texels.start
+            shift = np.repeat(self.origins[rows] - surface.positions[rows], samples, axis=0)
+            starts = origins.reshape(n, samples, 3)[partial].reshape(-1, 3) - shift
+            normals = np.repeat(surface.geometric_normals[rows], samples, axis=0)
+            touching = points_in_contact(self.contact_tracer, starts, normals).reshape(-1, samples)
+            by_texel[partial] = np.where(touching, SKIP_DISTANCE, by_texel[partial])
+        return texels, origins, directions, lengths, rng
+
+
+def run_items(tracer, rays: TexelRays, bake_item, should_stop=None, step_rays=2_000_000):
+    """Drive bake_item(index) over every work item on the tracer's pool, in order.
+
+    A generator yielding (fraction, [(texels slice, result), ...]) about every `step_rays`
+    rays.  A sliding window of 2 items per thread keeps every thread busy with no barrier;
+    results come in item order, so the output does not depend on timing.
+    """
+    from .errors import BakeCancelled
+
+    def guarded(index):
+        if should_stop is not None and should_stop():
+            return None
+        return bake_item(index)
+
+    done_rays, next_report, ready = 0, step_rays, []
+    total = len(rays.items)
+    for index, value in tracer.imap_in_order(guarded, range(total), 2 * tracer.threads):
+        if value is None:
+            raise BakeCancelled("bake cancelled")
+        texels = rays.items[index]
+        ready.append((texels, value))
+        done_rays += (texels.stop - texels.start) * rays.samples
+        if done_rays >= next_report or index == total - 1:
+            next_report = done_rays + step_rays
+            yield (index + 1) / total, ready
+            ready = []
+        if should_stop is not None and should_stop():
+            raise BakeCancelled("bake cancelled")

@@ -1,0 +1,105 @@
+"""Direct light against Cycles' Diffuse bake (Direct, no Color) of the same scene.
+
+One light of each kind (and a uniform world) over a floor with a resting cube and a smooth
+sphere.  Both bake 256 samples per texel; the means over thousands of texels are then
+within ~0.3 % of each other unless the light units differ, so the 1 % bound on the mean
+tests Blender's units, and a 5×5-blurred relative RMSE within 3 % tests the shape (cone,
+shadows, falloff).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from gibake.addon.cli import run  # noqa: E402
+from gibake.core.images import read_image  # noqa: E402
+
+import blend_builders  # noqa: E402
+from test_cycles_ao import masked_box_blur  # noqa: E402
+
+RES = 40
+SAMPLES = 256
+
+LIGHTS = {
+    "point": dict(type="POINT", energy=500.0, shadow_soft_size=0.2),
+    "point-tiny": dict(type="POINT", energy=300.0, shadow_soft_size=0.0),
+    "spot": dict(type="SPOT", energy=800.0, shadow_soft_size=0.1, spot_size=math.radians(60), spot_blend=0.3),
+    "sun": dict(type="SUN", energy=3.0, angle=math.radians(5)),
+    "area-rectangle": dict(type="AREA", energy=400.0, shape="RECTANGLE", size=1.0, size_y=0.5),
+    "area-ellipse": dict(type="AREA", energy=400.0, shape="ELLIPSE", size=1.2, size_y=0.6),
+    "world": None,
+}
+
+
+def build(kind):
+    blend_builders.box_on_floor_scene()
+    scene = bpy.context.scene
+    scene.world = None
+    spec = LIGHTS[kind]
+    if spec is None:
+        world = bpy.data.worlds.new("Sky")
+        world.use_nodes = True
+        background = world.node_tree.nodes["Background"]
+        background.inputs["Color"].default_value = (0.5, 0.6, 0.8, 1.0)
+        background.inputs["Strength"].default_value = 1.5
+        scene.world = world
+        return
+    spec = dict(spec)
+    data = bpy.data.lights.new("Light", spec.pop("type"))
+    data.color = (1.0, 0.8, 0.6)
+    for key, value in spec.items():
+        setattr(data, key, value)
+    light = bpy.data.objects.new("Light", data)
+    scene.collection.objects.link(light)
+    light.location = (0.8, -0.6, 2.5)
+    light.rotation_euler = (math.radians(20), math.radians(10), 0.0)
+
+
+def cycles_diffuse_direct(obj):
+    scene = bpy.context.scene
+    scene.cycles.samples = SAMPLES
+    scene.cycles.use_adaptive_sampling = False
+    image = bpy.data.images.new(f"{obj.name}_ref", RES, RES, float_buffer=True)
+    image.pixels.foreach_set(np.zeros(RES * RES * 4, np.float32))
+    material = bpy.data.materials.new(f"{obj.name}_ref")
+    material.use_nodes = True
+    node = material.node_tree.nodes.new("ShaderNodeTexImage")
+    node.image = image
+    material.node_tree.nodes.active = node
+    obj.data.materials.clear()
+    obj.data.materials.append(material)
+    bpy.ops.object.select_all(action="DESELECT")
+    obj.select_set(True)
+    bpy.context.view_layer.objects.active = obj
+    bpy.ops.object.bake(type="DIFFUSE", pass_filter={"DIRECT"}, margin=0, use_clear=False)
+    pixels = np.empty(RES * RES * 4, np.float32)
+    image.pixels.foreach_get(pixels)
+    return pixels.reshape(RES, RES, 4)
+
+
+@pytest.mark.parametrize("kind", list(LIGHTS))
+def test_direct_light_matches_cycles(tmp_path, kind):
+    build(kind)
+    reference = {name: cycles_diffuse_direct(bpy.data.objects[name]) for name in ("Floor", "Cube", "Ball")}
+    code = run(["bake", "--lighting", "direct", "--uv-map", "UVMap", "--samples", str(SAMPLES), "--margin", "0",
+                "--resolution", str(RES), "--out", str(tmp_path), "--quiet"], with_scene=False)
+    assert code == 0
+    ours_all, theirs_all, blurred_diff = [], [], []
+    for name, theirs in reference.items():
+        ours = read_image(str(tmp_path / f"{name}.exr"))
+        both = (theirs[..., 3] == 1) & (ours[..., 3] == 1)
+        assert both.sum() > 100, name
+        assert np.all(np.isfinite(ours)) and ours[..., :3].min() >= 0.0
+        ours_all.append(ours[..., :3][both])
+        theirs_all.append(theirs[..., :3][both])
+        lum_ours, lum_theirs = ours[..., :3].mean(axis=2), theirs[..., :3].mean(axis=2)
+        blurred_diff.append((masked_box_blur(lum_ours, both) - masked_box_blur(lum_theirs, both))[both])
+    # Over all covered texels of the light type (the issue's measure).
+    ours, theirs = np.concatenate(ours_all), np.concatenate(theirs_all)
+    relative = (ours.mean(axis=0) - theirs.mean(axis=0)) / theirs.mean(axis=0)
+    assert np.all(np.abs(relative) < 0.01), relative
+    blurred = np.concatenate(blurred_diff)
+    assert np.sqrt(np.mean(blurred ** 2)) / theirs.mean() < 0.03
