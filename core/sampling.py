@@ -98,8 +98,9 @@ def randomly_rotated_frames(normals, rng):
     return frames
 
 
-# Distinct stratified sets per work item; each point draws one at random, so neighbouring
-# texels never share a jitter pattern (which would show as structured noise).
+# Distinct direction sets and jitter patterns per object; each texel draws one of each at
+# random, so neighbouring texels never share a pattern (which would show as structured
+# noise).
 DIRECTION_POOL_SIZE = 32
 
 
@@ -117,3 +118,59 @@ def footprint_jitter_pool(samples: int, rng, width: float = 1.0):
     pool = ((order + xi) / np.float32(samples) - np.float32(0.5)) * np.float32(width)
     flips = np.array([[1, 1], [1, -1], [-1, 1], [-1, -1]], dtype=np.float32)[:, None, None, :]
     return np.concatenate([pool * flips, pool[..., ::-1] * flips]).reshape(-1, samples, 2)
+
+
+def _reverse_bits(x):
+    """Reverse the 32 bits of each uint32."""
+    x = ((x >> np.uint32(1)) & np.uint32(0x55555555)) | ((x & np.uint32(0x55555555)) << np.uint32(1))
+    x = ((x >> np.uint32(2)) & np.uint32(0x33333333)) | ((x & np.uint32(0x33333333)) << np.uint32(2))
+    x = ((x >> np.uint32(4)) & np.uint32(0x0F0F0F0F)) | ((x & np.uint32(0x0F0F0F0F)) << np.uint32(4))
+    x = ((x >> np.uint32(8)) & np.uint32(0x00FF00FF)) | ((x & np.uint32(0x00FF00FF)) << np.uint32(8))
+    return (x >> np.uint32(16)) | (x << np.uint32(16))
+
+
+def _nested_uniform_scramble(x, seed):
+    """Owen scrambling by hashing (Burley 2020, "Practical Hash-based Owen Scrambling",
+    with the Laine–Karras permutation), applied to the bit-reversed value."""
+    with np.errstate(over="ignore"):
+        x = _reverse_bits(x)
+        x = x + np.uint32(seed)
+        x ^= x * np.uint32(0x6C50B47C)
+        x ^= x * np.uint32(0xB82F1E52)
+        x ^= x * np.uint32(0xC7AFE638)
+        x ^= x * np.uint32(0x8D22F6E6)
+        return _reverse_bits(x)
+
+
+def owen_scrambled_sobol_2d(count: int, seeds):
+    """The first `count` points of the 2-D Sobol sequence, Owen-scrambled once per seed.
+
+    seeds: (p,) uint32, one independent scramble each.  Returns (p, count, 2) float32 in
+    [0, 1).  Sobol's first two dimensions form a (0, 2)-sequence: every elementary interval
+    (1 × count, 2 × count/2, ..., count × 1 boxes) holds one point, which beats an M × N
+    jittered grid on visibility edges; Owen scrambling keeps that and makes each set an
+    unbiased random sample.
+    """
+    index = np.arange(count, dtype=np.uint32)
+    first = _reverse_bits(index)  # van der Corput
+    second = np.zeros(count, dtype=np.uint32)
+    direction = np.uint32(1 << 31)
+    for bit in range(32):
+        mask = (index >> np.uint32(bit)) & np.uint32(1)
+        second ^= np.where(mask == 1, direction, np.uint32(0))
+        direction = direction ^ (direction >> np.uint32(1))
+    seeds = np.asarray(seeds, dtype=np.uint32)
+    out = np.empty((len(seeds), count, 2), dtype=np.float32)
+    for p, seed in enumerate(seeds):
+        for dim, bits in enumerate((first, second)):
+            scrambled = _nested_uniform_scramble(bits.copy(), np.uint32((int(seed) * 2 + dim) * 0x9E3779B9 & 0xFFFFFFFF))
+            out[p, :, dim] = (scrambled >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / (1 << 24))
+    return out
+
+
+def sobol_cosine_hemisphere_local(count: int, samples: int, rng):
+    """`count` sets of `samples` cosine-weighted local directions from Owen-scrambled Sobol
+    points (see owen_scrambled_sobol_2d).  Returns (count, samples, 3) float32."""
+    seeds = rng.integers(0, 2**32, count, dtype=np.uint64).astype(np.uint32)
+    points = owen_scrambled_sobol_2d(samples, seeds)
+    return sample_cosine_hemisphere(points[..., 0], points[..., 1])

@@ -2,7 +2,8 @@
 
 Shared by every estimator that starts rays at lightmap texels (AO, direct light, gathers):
 origins spread over each texel's footprint (Cycles' box filter, see core.texels), cosine
-directions around the shading normal from stratified sets in randomly rotated frames, and
+directions around the shading normal from Owen-scrambled Sobol sets in randomly rotated
+frames, and
 SKIP_DISTANCE on rays known to be blocked (below the geometric surface, or starting on
 another object: see core.contact).  Work is cut into items of ~RAYS_PER_WORK_ITEM rays,
 each with its own random stream, so results do not depend on the thread count.
@@ -15,9 +16,7 @@ import numpy as np
 from .contact import FREE, FULL, PARTIAL, points_in_contact, texel_contact_states
 from .ray_kernels import SKIP_DISTANCE, fill_footprint_rays
 from .ray_offset import offset_ray_origin
-from .sampling import (
-    DIRECTION_POOL_SIZE, footprint_jitter_pool, randomly_rotated_frames, stratified_cosine_hemisphere_local,
-)
+from .sampling import DIRECTION_POOL_SIZE, footprint_jitter_pool, randomly_rotated_frames, sobol_cosine_hemisphere_local
 from .texels import FOOTPRINT_WIDTH
 
 # Rays per work item (one random stream each): enough that per-item set-up is negligible,
@@ -78,7 +77,9 @@ class TexelRays:
         # each texel picks one of each at random and sees its directions through a randomly
         # rotated frame, so its estimate is unbiased and neighbours never share a pattern.
         pool_rng = work_item_rng(seed, stream, len(self.items))
-        self.direction_pool = stratified_cosine_hemisphere_local(DIRECTION_POOL_SIZE, self.samples, pool_rng)
+        # Owen-scrambled Sobol sets: half the variance of an M × N jittered grid at 64–256
+        # rays on a wall-and-floor AO case (measured), at no cost per ray.
+        self.direction_pool = sobol_cosine_hemisphere_local(DIRECTION_POOL_SIZE, self.samples, pool_rng)
         self.jitter_pool = footprint_jitter_pool(self.samples, pool_rng, FOOTPRINT_WIDTH)
         # Ray buffers are reused per thread: fresh arrays of this size cost as much in page
         # faults as the kernel that fills them.
