@@ -70,40 +70,50 @@ def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, b
     for i in range(n):
         pd = direction_choice[i]
         pj = jitter_choice[i]
+        # Per-texel values in locals: the compiler cannot prove the output arrays do not
+        # alias the inputs, so it would reload them for every ray otherwise.
+        c0, c1, c2 = centres[i, 0], centres[i, 1], centres[i, 2]
+        ax0, ax1, ax2 = axes[i, 0, 0], axes[i, 0, 1], axes[i, 0, 2]
+        ay0, ay1, ay2 = axes[i, 1, 0], axes[i, 1, 1], axes[i, 1, 2]
+        t0, t1, t2 = frames[i, 0, 0], frames[i, 0, 1], frames[i, 0, 2]
+        b0_, b1_, b2_ = frames[i, 1, 0], frames[i, 1, 1], frames[i, 1, 2]
+        n0, n1, n2 = frames[i, 2, 0], frames[i, 2, 1], frames[i, 2, 2]
         g0, g1, g2 = ground_normals[i, 0], ground_normals[i, 1], ground_normals[i, 2]
+        test_below = tilted[i]
+        edge = not inside[i]
+        base = i * s
         for j in range(s):
-            r = i * s + j
+            r = base + j
             jx = jitter_pool[pj, j, 0]
             jy = jitter_pool[pj, j, 1]
-            moved = True
-            if not inside[i]:
-                b0 = barycentrics[i, 0] + jx * bary_axes[i, 0, 0] + jy * bary_axes[i, 1, 0]
-                b1 = barycentrics[i, 1] + jx * bary_axes[i, 0, 1] + jy * bary_axes[i, 1, 1]
-                b2 = barycentrics[i, 2] + jx * bary_axes[i, 0, 2] + jy * bary_axes[i, 1, 2]
-                if b0 < 0.0 or b1 < 0.0 or b2 < 0.0:
-                    u = _mirror_repeat(b0, 1.0)
-                    v = _mirror_repeat(b1, 1.0 - u)
+            lx = direction_pool[pd, j, 0]
+            ly = direction_pool[pd, j, 1]
+            lz = direction_pool[pd, j, 2]
+            dx = lx * t0 + ly * b0_ + lz * n0
+            dy = lx * t1 + ly * b1_ + lz * n1
+            dz = lx * t2 + ly * b2_ + lz * n2
+            out_directions[r, 0] = dx
+            out_directions[r, 1] = dy
+            out_directions[r, 2] = dz
+            if test_below and dx * g0 + dy * g1 + dz * g2 <= 0.0:
+                out_distances[r] = SKIP_DISTANCE
+            else:
+                out_distances[r] = distance
+            if edge:
+                w0 = barycentrics[i, 0] + jx * bary_axes[i, 0, 0] + jy * bary_axes[i, 1, 0]
+                w1 = barycentrics[i, 1] + jx * bary_axes[i, 0, 1] + jy * bary_axes[i, 1, 1]
+                w2 = barycentrics[i, 2] + jx * bary_axes[i, 0, 2] + jy * bary_axes[i, 1, 2]
+                if w0 < 0.0 or w1 < 0.0 or w2 < 0.0:
+                    u = _mirror_repeat(w0, 1.0)
+                    v = _mirror_repeat(w1, 1.0 - u)
                     w = 1.0 - u - v
                     for k in range(3):
                         p = u * corners[i, 0, k] + v * corners[i, 1, k] + w * corners[i, 2, k]
                         out_origins[r, k] = _offset_coordinate(np.float32(p), ground_normals[i, k])
-                    moved = False
-            if moved:
-                for k in range(3):
-                    out_origins[r, k] = centres[i, k] + jx * axes[i, 0, k] + jy * axes[i, 1, k]
-            lx = direction_pool[pd, j, 0]
-            ly = direction_pool[pd, j, 1]
-            lz = direction_pool[pd, j, 2]
-            dx = lx * frames[i, 0, 0] + ly * frames[i, 1, 0] + lz * frames[i, 2, 0]
-            dy = lx * frames[i, 0, 1] + ly * frames[i, 1, 1] + lz * frames[i, 2, 1]
-            dz = lx * frames[i, 0, 2] + ly * frames[i, 1, 2] + lz * frames[i, 2, 2]
-            out_directions[r, 0] = dx
-            out_directions[r, 1] = dy
-            out_directions[r, 2] = dz
-            if tilted[i] and dx * g0 + dy * g1 + dz * g2 <= 0.0:
-                out_distances[r] = SKIP_DISTANCE
-            else:
-                out_distances[r] = distance
+                    continue
+            out_origins[r, 0] = c0 + jx * ax0 + jy * ay0
+            out_origins[r, 1] = c1 + jx * ax1 + jy * ay1
+            out_origins[r, 2] = c2 + jx * ax2 + jy * ay2
 
 
 def warm_up():

@@ -134,7 +134,7 @@ def _nested_uniform_scramble(x, seed):
     with the Laine–Karras permutation), applied to the bit-reversed value."""
     with np.errstate(over="ignore"):
         x = _reverse_bits(x)
-        x = x + np.uint32(seed)
+        x = x + np.asarray(seed, dtype=np.uint32)
         x ^= x * np.uint32(0x6C50B47C)
         x ^= x * np.uint32(0xB82F1E52)
         x ^= x * np.uint32(0xC7AFE638)
@@ -159,12 +159,13 @@ def owen_scrambled_sobol_2d(count: int, seeds):
         mask = (index >> np.uint32(bit)) & np.uint32(1)
         second ^= np.where(mask == 1, direction, np.uint32(0))
         direction = direction ^ (direction >> np.uint32(1))
-    seeds = np.asarray(seeds, dtype=np.uint32)
+    seeds = np.asarray(seeds, dtype=np.uint64)
     out = np.empty((len(seeds), count, 2), dtype=np.float32)
-    for p, seed in enumerate(seeds):
-        for dim, bits in enumerate((first, second)):
-            scrambled = _nested_uniform_scramble(bits.copy(), np.uint32((int(seed) * 2 + dim) * 0x9E3779B9 & 0xFFFFFFFF))
-            out[p, :, dim] = (scrambled >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / (1 << 24))
+    for dim, bits in enumerate((first, second)):
+        # One scramble seed per set and dimension (a golden-ratio hash of both).
+        dim_seeds = (((seeds * 2 + dim) * 0x9E3779B9) & 0xFFFFFFFF).astype(np.uint32)[:, None]
+        scrambled = _nested_uniform_scramble(np.broadcast_to(bits, (len(seeds), count)).copy(), dim_seeds)
+        out[:, :, dim] = (scrambled >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / (1 << 24))
     return out
 
 
