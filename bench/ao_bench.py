@@ -407,7 +407,7 @@ class _ProfilingTracer:
         with self._lock:
             self._totals[key] = self._totals.get(key, 0.0) + seconds
 
-    def map_in_order(self, func, items):
+    def _timed(self, func):
         def timed(item):
             self._state.inside = True
             start = time.thread_time()
@@ -417,7 +417,13 @@ class _ProfilingTracer:
                 self._add("work_items", time.thread_time() - start)
                 self._state.inside = False
 
-        return self._tracer.map_in_order(timed, items)
+        return timed
+
+    def map_in_order(self, func, items):
+        return self._tracer.map_in_order(self._timed(func), items)
+
+    def imap_in_order(self, func, items, window):
+        return self._tracer.imap_in_order(self._timed(func), items, window)
 
     def occluded(self, *args, **kwargs):
         if not getattr(self._state, "inside", False):
@@ -432,15 +438,16 @@ class _ProfilingTracer:
 def profile_ao(geometry, surfaces, samples, distance, threads):
     """Thread CPU seconds per phase of core.ao.ao_brute_force over every target.
 
-    Phases: one per gibake.core function that core.ao imported and calls inside its work
-    items (direction generation, footprint jitter, ray building ...; found by name, since
-    core evolves), 'trace' (Tracer.occluded), 'other' (the rest of each work item: NumPy
-    glue such as repeats, gathers, the above-surface test, the mean).  Calls outside the work
-    items (per-object set-up, contact) are listed separately under 'outside_items'.
+    Phases: one per gibake.core function that core.texel_rays (the ray generation behind
+    core.ao) imported and calls inside its work items (frames, the ray kernel, contact
+    probes ...; found by name, since core evolves), 'trace' (Tracer.occluded), 'other' (the
+    rest of each work item: NumPy glue, the mean).  Calls outside the work items (per-object
+    set-up: pools, contact states) are listed separately under 'outside_items'.
     """
     import types
 
-    from gibake.core import ao as ao_module
+    from gibake.core import ao as ao_entry
+    from gibake.core import texel_rays as ao_module
     from gibake.core.tracer import Tracer
 
     totals, outside, lock = {}, {}, threading.Lock()
@@ -476,7 +483,7 @@ def profile_ao(geometry, surfaces, samples, distance, threads):
         proxy = _ProfilingTracer(tracer, totals, lock, state)
         with CpuMeter() as meter:
             for order, surface in enumerate(surfaces):
-                ao_module.ao_brute_force(proxy, surface, samples, distance, RUN_SEED, stream=order)
+                ao_entry.ao_brute_force(proxy, surface, samples, distance, RUN_SEED, stream=order)
         wall = meter.seconds
     finally:
         for name, original in patched.items():

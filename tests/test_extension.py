@@ -168,3 +168,19 @@ def test_register_twice():
         assert hasattr(bpy.types.Scene, "gibake")
         gibake.unregister()
         assert not hasattr(bpy.types.Scene, "gibake")
+
+
+def test_direct_light_bake_from_the_operator(registered):
+    scene = build_scene()
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    sun.data.energy = 2.0
+    scene.collection.objects.link(sun)
+    scene.gibake.lighting = "DIRECT"
+    assert bpy.ops.gibake.bake() == {"FINISHED"}
+    image = bpy.data.images["Floor_gibake_direct"]
+    pixels = np.empty(32 * 32 * 4, np.float32)
+    image.pixels.foreach_get(pixels)
+    covered = pixels.reshape(-1, 4)[:, 3] == 1.0
+    # A sun straight down on an open floor: E/π = 2/π where nothing stands in the way.
+    assert abs(np.percentile(pixels.reshape(-1, 4)[covered, 0], 90) - 2.0 / np.pi) < 1e-3
+    assert bpy.ops.gibake.remove_lightmaps() == {"FINISHED"}
