@@ -175,6 +175,7 @@ def test_direct_light_bake_from_the_operator(registered):
     sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
     sun.data.energy = 2.0
     scene.collection.objects.link(sun)
+    scene.world = None  # the sun alone (a new world's grey colour would add its own light)
     scene.gibake.lighting = "DIRECT"
     assert bpy.ops.gibake.bake() == {"FINISHED"}
     image = bpy.data.images["Floor_gibake_direct"]
