@@ -97,7 +97,7 @@ def direct_light_steps(tracer, surface, lights, world_radiance, samples: int, se
     rays = TexelRays(surface, samples, seed, stream, contact_tracer)
 
     def bake_item(index):
-        texels, origins, directions, lengths, rng = rays.item_rays(index, UNBOUNDED)
+        texels, origins, directions, lengths, rng, ray_normals = rays.item_rays(index, UNBOUNDED, with_normals=True)
         n = texels.stop - texels.start
         blocked_start = lengths < 0.0  # contact: no light reaches these footprint points
         total = np.zeros((n * samples, 3))
@@ -105,7 +105,7 @@ def direct_light_steps(tracer, surface, lights, world_radiance, samples: int, se
             # Cosine-weighted rays: E/π of a uniform sky is L · the unoccluded fraction.
             open_sky = ~tracer.occluded(origins, directions, lengths, parallel=False)
             total += open_sky[:, None] * (math.pi * world)[None, :]
-        shading = np.repeat(surface.shading_normals[texels], samples, axis=0).astype(np.float64)
+        shading = ray_normals.astype(np.float64)  # each footprint point's own shading normal
         ground = np.repeat(surface.geometric_normals[texels], samples, axis=0).astype(np.float64)
         start = origins.astype(np.float64)
         for light in lights:

@@ -43,10 +43,23 @@ def _mirror_repeat(x, limit):
     return frac * limit
 
 
+@njit(nogil=True, cache=True, inline="always")
+def _rotated_frame(nx, ny, nz, c, s):
+    """Duff et al.'s orthonormal basis around a unit normal, turned by the angle (c, s)
+    about it (core.sampling.randomly_rotated_frames, for one normal)."""
+    sign = 1.0 if nz >= 0.0 else -1.0
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    tx, ty, tz = 1.0 + sign * nx * nx * a, sign * b, -sign * nx
+    bx, by, bz = b, sign + ny * ny * a, -ny
+    return (c * tx + s * bx, c * ty + s * by, c * tz + s * bz,
+            c * bx - s * tx, c * by - s * ty, c * bz - s * tz)
+
+
 @njit(nogil=True, cache=True)
 def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, barycentrics, bary_axes,
-                        corners, direction_pool, jitter_pool, direction_choice, jitter_choice, distance,
-                        out_origins, out_directions, out_distances):
+                        corners, corner_normals, rotations, direction_pool, jitter_pool, direction_choice,
+                        jitter_choice, distance, out_origins, out_directions, out_distances, out_normals):
     """Origins over each texel's footprint, cosine directions in its frame, ray lengths.
 
     Per texel i (n texels, s rays each):
@@ -55,11 +68,16 @@ def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, b
     bitangent, normal; ground_normals: (n, 3) float32 geometric normals; tilted: (n,) bool,
     the shading normal differs from the face (test each ray against the face); inside: (n,)
     bool, the footprint lies in the triangle; barycentrics: (n, 3) float64; bary_axes:
-    (n, 2, 3) float64 barycentric step per footprint unit; corners: (n, 3, 3) float32.
+    (n, 2, 3) float64 barycentric step per footprint unit; corners: (n, 3, 3) float32;
+    corner_normals: (n, 3, 3) float32 split normals at the corners; rotations: (n, 2)
+    float32 (cos, sin) of the frame's random turn.  Smooth texels (tilted) get each ray's
+    own shading normal, interpolated at its footprint point as Cycles shades it, and a
+    frame around it; flat texels use `frames`.
     direction_pool: (P, s, 3) float32 local directions; jitter_pool: (Q, s, 2) float32;
     direction_choice, jitter_choice: (n,) int64 pool rows per texel.
     Writes out_origins, out_directions (n·s, 3) float32 and out_distances (n·s,) float32:
-    `distance`, or SKIP_DISTANCE for a direction below the geometric surface.
+    `distance`, or SKIP_DISTANCE for a direction below the geometric surface; and, when
+    out_normals has n·s rows, each ray's shading normal (a (0, 3) array skips them).
 
     An origin moves the offset centre within the face's plane; where that leaves the
     triangle (edge texels), the point is rebuilt from mirror-repeated barycentrics, as
@@ -81,6 +99,8 @@ def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, b
         g0, g1, g2 = ground_normals[i, 0], ground_normals[i, 1], ground_normals[i, 2]
         test_below = tilted[i]
         edge = not inside[i]
+        rc, rs = rotations[i, 0], rotations[i, 1]
+        want_normals = out_normals.shape[0] > 0
         base = i * s
         for j in range(s):
             r = base + j
@@ -89,6 +109,25 @@ def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, b
             lx = direction_pool[pd, j, 0]
             ly = direction_pool[pd, j, 1]
             lz = direction_pool[pd, j, 2]
+            if test_below:
+                # The shading normal at this ray's footprint point (barycentrics clamped
+                # into the triangle; the origin below mirrors them exactly for edge rays).
+                w0 = max(barycentrics[i, 0] + jx * bary_axes[i, 0, 0] + jy * bary_axes[i, 1, 0], 0.0)
+                w1 = max(barycentrics[i, 1] + jx * bary_axes[i, 0, 1] + jy * bary_axes[i, 1, 1], 0.0)
+                w2 = max(barycentrics[i, 2] + jx * bary_axes[i, 0, 2] + jy * bary_axes[i, 1, 2], 0.0)
+                n0 = w0 * corner_normals[i, 0, 0] + w1 * corner_normals[i, 1, 0] + w2 * corner_normals[i, 2, 0]
+                n1 = w0 * corner_normals[i, 0, 1] + w1 * corner_normals[i, 1, 1] + w2 * corner_normals[i, 2, 1]
+                n2 = w0 * corner_normals[i, 0, 2] + w1 * corner_normals[i, 1, 2] + w2 * corner_normals[i, 2, 2]
+                length = math.sqrt(n0 * n0 + n1 * n1 + n2 * n2)
+                if length > 1e-12:
+                    n0, n1, n2 = n0 / length, n1 / length, n2 / length
+                    t0, t1, t2, b0_, b1_, b2_ = _rotated_frame(n0, n1, n2, rc, rs)
+                else:
+                    n0, n1, n2 = frames[i, 2, 0], frames[i, 2, 1], frames[i, 2, 2]
+            if want_normals:
+                out_normals[r, 0] = n0
+                out_normals[r, 1] = n1
+                out_normals[r, 2] = n2
             dx = lx * t0 + ly * b0_ + lz * n0
             dy = lx * t1 + ly * b1_ + lz * n1
             dz = lx * t2 + ly * b2_ + lz * n2
@@ -122,11 +161,12 @@ def warm_up():
 
     start = time.perf_counter()
     f3 = np.zeros((1, 3), np.float32)
+    f33 = np.zeros((1, 3, 3), np.float32)
     fill_footprint_rays(
-        f3, np.zeros((1, 2, 3), np.float32), np.zeros((1, 3, 3), np.float32), f3, np.zeros(1, np.bool_),
-        np.ones(1, np.bool_), np.zeros((1, 3)), np.zeros((1, 2, 3)), np.zeros((1, 3, 3), np.float32),
+        f3, np.zeros((1, 2, 3), np.float32), f33, f3, np.zeros(1, np.bool_), np.ones(1, np.bool_),
+        np.zeros((1, 3)), np.zeros((1, 2, 3)), f33, f33, np.zeros((1, 2), np.float32),
         np.zeros((1, 1, 3), np.float32), np.zeros((1, 1, 2), np.float32), np.zeros(1, np.int64),
         np.zeros(1, np.int64), np.float32(1.0), np.zeros((1, 3), np.float32), np.zeros((1, 3), np.float32),
-        np.zeros(1, np.float32),
+        np.zeros(1, np.float32), np.zeros((0, 3), np.float32),
     )
     return time.perf_counter() - start

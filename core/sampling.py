@@ -77,7 +77,7 @@ def orthonormal_basis(normals):
     return tangents.astype(np.float32), bitangents.astype(np.float32)
 
 
-def randomly_rotated_frames(normals, rng):
+def randomly_rotated_frames(normals, rng, return_rotations=False):
     """Per-point frames (tangent', bitangent', normal), turned about the normal by a uniform
     random angle.
 
@@ -85,7 +85,8 @@ def randomly_rotated_frames(normals, rng):
     local direction set seen through a randomly rotated frame is, for that point, a fresh
     uniformly rotated stratified set, so each point's estimate stays unbiased.
     normals: (n, 3) float32 unit.  Returns (n, 3, 3) float32 whose rows are the axes, so
-    that world = local @ frame.
+    that world = local @ frame (and, with return_rotations, the (n, 2) float32 cos and
+    sin of each turn).
     """
     tangents, bitangents = orthonormal_basis(normals)
     angle = rng.random(len(normals), dtype=np.float32) * np.float32(2.0 * math.pi)
@@ -95,6 +96,8 @@ def randomly_rotated_frames(normals, rng):
     frames[:, 0] = c * tangents + s * bitangents
     frames[:, 1] = c * bitangents - s * tangents
     frames[:, 2] = normals
+    if return_rotations:
+        return frames, np.concatenate([c, s], axis=1)
     return frames
 
 

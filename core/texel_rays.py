@@ -67,12 +67,14 @@ class TexelRays:
             self.barycentrics = np.zeros((count, 3))
             self.bary_axes = np.zeros((count, 2, 3))
             self.corners = np.zeros((count, 3, 3), np.float32)
+            self.corner_normals = np.repeat(surface.shading_normals[:, None, :], 3, axis=1)
         else:
             self.axes = np.stack([surface.position_dx, surface.position_dy], axis=1)
             self.inside = surface.footprint_inside
             self.barycentrics = surface.barycentrics
             self.bary_axes = np.stack([surface.bary_dx, surface.bary_dy], axis=1)
             self.corners = surface.corners
+            self.corner_normals = surface.corner_normals
         # The stratified direction sets and footprint patterns are drawn once per object;
         # each texel picks one of each at random and sees its directions through a randomly
         # rotated frame, so its estimate is unbiased and neighbours never share a pattern.
@@ -91,12 +93,14 @@ class TexelRays:
             scratch.origins = np.empty((size, 3), np.float32)
             scratch.directions = np.empty((size, 3), np.float32)
             scratch.lengths = np.empty(size, np.float32)
+            scratch.normals = np.empty((size, 3), np.float32)
             scratch.size = size
-        return scratch.origins[:size], scratch.directions[:size], scratch.lengths[:size]
+        return scratch.origins[:size], scratch.directions[:size], scratch.lengths[:size], scratch.normals[:size]
 
-    def item_rays(self, index, distance):
+    def item_rays(self, index, distance, with_normals=False):
         """Rays of work item `index`: (texels slice, origins (n·s, 3), directions (n·s, 3),
-        lengths (n·s,) = distance or SKIP_DISTANCE, rng for any further sampling).
+        lengths (n·s,) = distance or SKIP_DISTANCE, rng for any further sampling), and with
+        `with_normals` each ray's shading normal (n·s, 3) last.
 
         The arrays are per-thread scratch space, valid until this thread's next call.
         """
@@ -104,14 +108,16 @@ class TexelRays:
         texels = self.items[index]
         rng = work_item_rng(self.seed, self.stream, index)
         n = texels.stop - texels.start
-        frames = randomly_rotated_frames(surface.shading_normals[texels], rng)
+        frames, rotations = randomly_rotated_frames(surface.shading_normals[texels], rng, return_rotations=True)
         direction_choice = rng.integers(0, DIRECTION_POOL_SIZE, n)
         jitter_choice = rng.integers(0, len(self.jitter_pool), n)
-        origins, directions, lengths = self._buffers(n * samples)
+        origins, directions, lengths, normals = self._buffers(n * samples)
         fill_footprint_rays(self.origins[texels], self.axes[texels], frames, surface.geometric_normals[texels],
                             self.tilted[texels], self.inside[texels], self.barycentrics[texels],
-                            self.bary_axes[texels], self.corners[texels], self.direction_pool, self.jitter_pool,
-                            direction_choice, jitter_choice, np.float32(distance), origins, directions, lengths)
+                            self.bary_axes[texels], self.corners[texels], self.corner_normals[texels], rotations,
+                            self.direction_pool, self.jitter_pool, direction_choice, jitter_choice,
+                            np.float32(distance), origins, directions, lengths,
+                            normals if with_normals else normals[:0])
         state = self.contact[texels]
         by_texel = lengths.reshape(n, samples)
         by_texel[state == FULL] = SKIP_DISTANCE
@@ -120,9 +126,11 @@ class TexelRays:
             rows = partial + texels.start
             shift = np.repeat(self.origins[rows] - surface.positions[rows], samples, axis=0)
             starts = origins.reshape(n, samples, 3)[partial].reshape(-1, 3) - shift
-            normals = np.repeat(surface.geometric_normals[rows], samples, axis=0)
-            touching = points_in_contact(self.contact_tracer, starts, normals).reshape(-1, samples)
+            faces = np.repeat(surface.geometric_normals[rows], samples, axis=0)
+            touching = points_in_contact(self.contact_tracer, starts, faces).reshape(-1, samples)
             by_texel[partial] = np.where(touching, SKIP_DISTANCE, by_texel[partial])
+        if with_normals:
+            return texels, origins, directions, lengths, rng, normals
         return texels, origins, directions, lengths, rng
 
 

@@ -222,6 +222,7 @@ class TexelSurface:
     footprint_inside: (k,) bool, the footprint lies in the triangle (see TexelSet).
     barycentrics, bary_dx, bary_dy: (k, 3) float64, for footprint points of edge texels.
     corners: (k, 3, 3) float32 the texel triangle's corner positions.
+    corner_normals: (k, 3, 3) float32 its split normals at those corners.
     """
 
     positions: np.ndarray
@@ -235,6 +236,7 @@ class TexelSurface:
     bary_dx: np.ndarray = None
     bary_dy: np.ndarray = None
     corners: np.ndarray = None
+    corner_normals: np.ndarray = None
 
 
 def texel_surface(texels: TexelSet, geometry, triangle_offset: int) -> TexelSurface:
@@ -278,6 +280,7 @@ def texel_surface(texels: TexelSet, geometry, triangle_offset: int) -> TexelSurf
         bary_dx=texels.bary_dx,
         bary_dy=texels.bary_dy,
         corners=corners.astype(np.float32),
+        corner_normals=geometry.corner_normals[scene_tri],
     )
 
 
