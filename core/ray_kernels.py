@@ -32,7 +32,8 @@ def _offset_coordinate(x, n):
 
 @njit(nogil=True, cache=True, inline="always")
 def _mirror_repeat(x, limit):
-    """Cycles' bake_clamp_mirror_repeat (see core.texels._mirror_repeat)."""
+    """Cycles' bake_clamp_mirror_repeat: fold x into [0, limit] like a mirrored texture, so
+    footprint points past a triangle edge come back inside without piling up on the edge."""
     if limit < 1e-12:
         limit = 1e-12
     scaled = x / limit

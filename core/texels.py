@@ -282,28 +282,3 @@ def texel_surface(texels: TexelSet, geometry, triangle_offset: int) -> TexelSurf
         corners=corners.astype(np.float32),
         corner_normals=geometry.corner_normals[scene_tri],
     )
-
-
-def _mirror_repeat(x, limit):
-    """Cycles' bake_clamp_mirror_repeat: fold x into [0, limit] like a mirrored texture, so
-    footprint points past a triangle edge come back inside without piling up on the edge."""
-    limit = np.maximum(limit, 1e-12)
-    scaled = x / limit
-    whole = np.floor(scaled)
-    frac = scaled - whole
-    return np.where(whole.astype(np.int64) & 1, 1.0 - frac, frac) * limit
-
-
-def footprint_points(surface: TexelSurface, index, jitter):
-    """World points inside the triangles for jittered footprint samples of edge texels.
-
-    index: (m,) texel indices into surface; jitter: (m, s, 2) offsets in texels, in
-    [−FOOTPRINT_HALF, FOOTPRINT_HALF).  Returns (m, s, 3) float32 points on the texels' triangles.
-    """
-    bary = (surface.barycentrics[index, None, :]
-            + jitter[..., 0:1] * surface.bary_dx[index, None, :]
-            + jitter[..., 1:2] * surface.bary_dy[index, None, :])
-    u = _mirror_repeat(bary[..., 0], 1.0)
-    v = _mirror_repeat(bary[..., 1], 1.0 - u)
-    weights = np.stack([u, v, 1.0 - u - v], axis=-1)
-    return np.matmul(weights.astype(np.float32), surface.corners[index])

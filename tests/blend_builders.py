@@ -43,11 +43,13 @@ def mesh_from_arrays(name, vertices, faces):
     return obj
 
 
-def cycles_bake_ao(obj, resolution, samples):
-    """Cycles' AO bake of obj onto its active UV map: (res, res, 4) float32, row 0 = v 0.
+def cycles_bake(obj, resolution, samples, bake_type="AO", pass_filter=None):
+    """Cycles' bake of obj onto its active UV map: (res, res, 4) float32, row 0 = v 0.
 
-    The image starts with alpha 0 and margin 0, so alpha == 1 marks the texels Cycles baked.
-    Adaptive sampling is off so every texel gets all samples (a converged reference).
+    bake_type 'AO', or 'DIFFUSE' with pass_filter such as {'DIRECT'} (no 'COLOR': the
+    lighting alone, irradiance / π).  The image starts with alpha 0 and margin 0, so
+    alpha == 1 marks the texels Cycles baked.  Adaptive sampling is off so every texel gets
+    all samples.
     """
     scene = bpy.context.scene
     scene.cycles.samples = samples
@@ -64,7 +66,13 @@ def cycles_bake_ao(obj, resolution, samples):
     bpy.ops.object.select_all(action="DESELECT")
     obj.select_set(True)
     bpy.context.view_layer.objects.active = obj
-    bpy.ops.object.bake(type="AO", margin=0, use_clear=False)
+    options = {"pass_filter": pass_filter} if pass_filter else {}
+    bpy.ops.object.bake(type=bake_type, margin=0, use_clear=False, **options)
     pixels = np.empty(resolution * resolution * 4, np.float32)
     image.pixels.foreach_get(pixels)
     return pixels.reshape(resolution, resolution, 4)
+
+
+def cycles_bake_ao(obj, resolution, samples):
+    """Cycles' AO bake (see cycles_bake)."""
+    return cycles_bake(obj, resolution, samples)

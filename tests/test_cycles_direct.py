@@ -59,25 +59,7 @@ def build(kind):
 
 
 def cycles_diffuse_direct(obj):
-    scene = bpy.context.scene
-    scene.cycles.samples = SAMPLES
-    scene.cycles.use_adaptive_sampling = False
-    image = bpy.data.images.new(f"{obj.name}_ref", RES, RES, float_buffer=True)
-    image.pixels.foreach_set(np.zeros(RES * RES * 4, np.float32))
-    material = bpy.data.materials.new(f"{obj.name}_ref")
-    material.use_nodes = True
-    node = material.node_tree.nodes.new("ShaderNodeTexImage")
-    node.image = image
-    material.node_tree.nodes.active = node
-    obj.data.materials.clear()
-    obj.data.materials.append(material)
-    bpy.ops.object.select_all(action="DESELECT")
-    obj.select_set(True)
-    bpy.context.view_layer.objects.active = obj
-    bpy.ops.object.bake(type="DIFFUSE", pass_filter={"DIRECT"}, margin=0, use_clear=False)
-    pixels = np.empty(RES * RES * 4, np.float32)
-    image.pixels.foreach_get(pixels)
-    return pixels.reshape(RES, RES, 4)
+    return blend_builders.cycles_bake(obj, RES, SAMPLES, "DIFFUSE", {"DIRECT"})
 
 
 @pytest.mark.parametrize("kind", list(LIGHTS))
