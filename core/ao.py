@@ -19,9 +19,9 @@ STEP_RAYS = 2_000_000
 
 
 def ao_brute_force(tracer, surface, samples: int, distance: float, seed: int = 0,
-                   stream: int = 0, contact_tracer=None, should_stop=None):
+                   stream: int = 0, contact_probe=None, should_stop=None):
     """AO per texel: runs `ao_brute_force_steps` to the end and returns its (k,) AO."""
-    steps = ao_brute_force_steps(tracer, surface, samples, distance, seed, stream, contact_tracer, should_stop)
+    steps = ao_brute_force_steps(tracer, surface, samples, distance, seed, stream, contact_probe, should_stop)
     while True:
         try:
             next(steps)
@@ -30,7 +30,7 @@ def ao_brute_force(tracer, surface, samples: int, distance: float, seed: int = 0
 
 
 def ao_brute_force_steps(tracer, surface, samples: int, distance: float, seed: int = 0,
-                         stream: int = 0, contact_tracer=None, should_stop=None):
+                         stream: int = 0, contact_probe=None, should_stop=None):
     """AO per texel by tracing `samples` stratified cosine rays each, as steps.
 
     A generator: yields the fraction done every ~STEP_RAYS rays (a fraction of a second)
@@ -38,7 +38,7 @@ def ao_brute_force_steps(tracer, surface, samples: int, distance: float, seed: i
 
     tracer: core.tracer.Tracer over every occluder.
     surface: core.texels.TexelSurface with k texels; rays start over each texel's footprint.
-    contact_tracer: Tracer over the *other* objects near this one (core.contact), or None.
+    contact_probe: core.contact.ContactProbe over the other objects near this one, or None.
     should_stop: callable() → bool, checked between work items (raises BakeCancelled).
     """
     count = len(surface.positions)
@@ -46,7 +46,7 @@ def ao_brute_force_steps(tracer, surface, samples: int, distance: float, seed: i
     if count == 0:
         return ao
     distance = np.float32(max(float(distance), 0.0))
-    rays = TexelRays(surface, samples, seed, stream, contact_tracer)
+    rays = TexelRays(surface, samples, seed, stream, contact_probe)
 
     def bake_item(index):
         texels, origins, directions, lengths, _ = rays.item_rays(index, distance)

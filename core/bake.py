@@ -18,7 +18,7 @@ import numpy as np
 from . import memory
 from .ao import ao_brute_force_steps
 from .direct import direct_light_steps
-from .contact import overlapping_instances
+from .contact import contact_probe_for
 from .dilate import dilate
 from .errors import BakeCancelled, BakeInputError
 from .lights import SunLight
@@ -209,26 +209,20 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
             start, _ = geometry.instance_triangle_ranges[index]
             with timer.stage("texels"):
                 surface = texel_surface(texels, geometry, start)
-            others = overlapping_instances(geometry, index)
-            contact_tracer = None
             with timer.stage("trace"):
-                if others:
-                    tri = np.concatenate([
-                        geometry.triangles[slice(*geometry.instance_triangle_ranges[o])] for o in others
-                    ])
-                    contact_tracer = Tracer(geometry.vertices, tri, 1)
+                contact_probe = contact_probe_for(geometry, index)
             message = f"tracing {lightmap.name}"
             yield (done_work / total_work, message)
             if settings.lighting == "ao":
                 steps = ao_brute_force_steps(
                     tracer, surface, settings.samples, settings.ao_distance, settings.seed,
-                    stream=order, contact_tracer=contact_tracer, should_stop=should_stop,
+                    stream=order, contact_probe=contact_probe, should_stop=should_stop,
                 )
             else:
                 world = None if scene_lights.world is None else scene_lights.world.radiance
                 steps = direct_light_steps(
                     tracer, surface, scene_lights.lights, world, settings.samples, settings.seed,
-                    stream=order, contact_tracer=contact_tracer, should_stop=should_stop,
+                    stream=order, contact_probe=contact_probe, should_stop=should_stop,
                 )
             while True:
                 with timer.stage("trace"):
@@ -239,9 +233,9 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
                         break
                 yield ((done_work + fraction * texels.count) / total_work, message)
             with timer.stage("trace"):
-                if contact_tracer is not None:
-                    result.rays += contact_tracer.rays_traced
-                    contact_tracer.close()
+                if contact_probe is not None:
+                    result.rays += contact_probe.tracer.rays_traced
+                    contact_probe.tracer.close()
             with timer.stage("post"):
                 image = np.zeros((res * res, 4), dtype=np.float32)
                 image[texels.texel_index, :3] = values.reshape(len(values), -1)

@@ -24,29 +24,78 @@ from .texels import FOOTPRINT_HALF
 FREE, PARTIAL, FULL = 0, 1, 2
 
 
-def points_in_contact(contact_tracer, points, normals):
+class ContactProbe:
+    """The other objects near a target: a tracer over their triangles, and their bounds
+    (list of (lo (3,), hi (3,))) so that texels far from all of them skip the probes."""
+
+    def __init__(self, tracer, bounds):
+        self.tracer = tracer
+        self.bounds = list(bounds)
+
+
+def points_in_contact(probe: ContactProbe, points, normals):
     """(m,) bool: which surface points (m, 3) with unit normals (m, 3) touch another object."""
     inner = offset_ray_origin(points, -normals)
     outer = offset_ray_origin(points, normals)
     length = np.linalg.norm(outer - inner, axis=1)
-    return contact_tracer.occluded(inner, normals, length)
+    return probe.tracer.occluded(inner, normals, length)
 
 
-def texel_contact_states(contact_tracer, surface):
-    """(k,) int8 FREE / PARTIAL / FULL from probes at the centre and the footprint corners."""
+def texel_contact_states(probe: ContactProbe, surface):
+    """(k,) int8 FREE / PARTIAL / FULL from probes at the centre and the footprint corners.
+
+    Only texels whose footprint reaches into another object's bounds are probed.
+    """
     count = len(surface.positions)
+    states = np.full(count, FREE, dtype=np.int8)
+    reach = np.zeros((count, 1), np.float32)
+    if surface.position_dx is not None:
+        reach = FOOTPRINT_HALF * (np.abs(surface.position_dx) + np.abs(surface.position_dy)).max(axis=1, keepdims=True)
+    near = np.zeros(count, dtype=bool)
+    for lo, hi in probe.bounds:
+        near |= np.all((surface.positions + reach >= lo) & (surface.positions - reach <= hi), axis=1)
+    rows = np.flatnonzero(near)
+    if not len(rows):
+        return states
     h = FOOTPRINT_HALF
     offsets = [(0.0, 0.0), (-h, -h), (h, -h), (h, h), (-h, h)]
-    hits = np.zeros((count, len(offsets)), dtype=bool)
+    hits = np.zeros((len(rows), len(offsets)), dtype=bool)
     for column, (dx, dy) in enumerate(offsets):
-        points = surface.positions
+        points = surface.positions[rows]
         if surface.position_dx is not None and (dx or dy):
-            points = (points + np.float32(dx) * surface.position_dx + np.float32(dy) * surface.position_dy)
-        hits[:, column] = points_in_contact(contact_tracer, points.astype(np.float32), surface.geometric_normals)
-    states = np.full(count, PARTIAL, dtype=np.int8)
-    states[~hits.any(axis=1)] = FREE
-    states[hits.all(axis=1)] = FULL
+            points = points + np.float32(dx) * surface.position_dx[rows] + np.float32(dy) * surface.position_dy[rows]
+        hits[:, column] = points_in_contact(probe, points.astype(np.float32), surface.geometric_normals[rows])
+    sub = np.full(len(rows), PARTIAL, dtype=np.int8)
+    sub[~hits.any(axis=1)] = FREE
+    sub[hits.all(axis=1)] = FULL
+    states[rows] = sub
     return states
+
+
+def instance_bounds(geometry, index: int, margin: float):
+    """(lo (3,), hi (3,)) of one instance's triangles, inflated by margin."""
+    start, stop = geometry.instance_triangle_ranges[index]
+    points = geometry.vertices[geometry.triangles[start:stop].reshape(-1)]
+    return points.min(axis=0) - margin, points.max(axis=0) + margin
+
+
+def bounds_margin(geometry, margin_scale: float = 1e-5) -> float:
+    """Inflation for exactly touching bounds: margin_scale × the scene's extent."""
+    extent = float(np.ptp(geometry.vertices, axis=0).max()) if len(geometry.vertices) else 0.0
+    return margin_scale * extent + 1e-6
+
+
+def contact_probe_for(geometry, target_index: int):
+    """A ContactProbe over the other instances touching the target's bounds, or None."""
+    from .tracer import Tracer
+
+    others = overlapping_instances(geometry, target_index)
+    if not others:
+        return None
+    triangles = np.concatenate([geometry.triangles[slice(*geometry.instance_triangle_ranges[o])] for o in others])
+    margin = bounds_margin(geometry)
+    return ContactProbe(Tracer(geometry.vertices, triangles, 1),
+                        [instance_bounds(geometry, o, margin) for o in others])
 
 
 def overlapping_instances(geometry, target_index: int, margin_scale: float = 1e-5):
@@ -59,19 +108,13 @@ def overlapping_instances(geometry, target_index: int, margin_scale: float = 1e-
     start, stop = ranges[target_index]
     if stop == start:
         return []
-    extent = float(np.ptp(geometry.vertices, axis=0).max()) if len(geometry.vertices) else 0.0
-    margin = margin_scale * extent + 1e-6
-
-    def bounds(first, last):
-        pts = geometry.vertices[geometry.triangles[first:last].reshape(-1)]
-        return pts.min(axis=0) - margin, pts.max(axis=0) + margin
-
-    lo, hi = bounds(start, stop)
+    margin = bounds_margin(geometry, margin_scale)
+    lo, hi = instance_bounds(geometry, target_index, margin)
     result = []
     for other, (s, e) in enumerate(ranges):
         if other == target_index or e == s:
             continue
-        olo, ohi = bounds(s, e)
+        olo, ohi = instance_bounds(geometry, other, margin)
         if np.all(olo <= hi) and np.all(ohi >= lo):
             result.append(other)
     return result

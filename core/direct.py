@@ -83,7 +83,7 @@ def _light_sample(light, origins, rng):
 
 
 def direct_light_steps(tracer, surface, lights, world_radiance, samples: int, seed: int = 0, stream: int = 0,
-                       contact_tracer=None, should_stop=None):
+                       contact_probe=None, should_stop=None):
     """Direct light per texel, as steps (fraction yielded); returns (k, 3) float32 E/π.
 
     lights: list of core.lights lights; world_radiance: (3,) radiance of a uniform sky, or
@@ -94,7 +94,7 @@ def direct_light_steps(tracer, surface, lights, world_radiance, samples: int, se
     world = None if world_radiance is None else np.asarray(world_radiance, dtype=np.float64)
     if count == 0 or (not lights and (world is None or not world.any())):
         return light_values
-    rays = TexelRays(surface, samples, seed, stream, contact_tracer)
+    rays = TexelRays(surface, samples, seed, stream, contact_probe)
 
     def bake_item(index):
         texels, origins, directions, lengths, rng, ray_normals = rays.item_rays(index, UNBOUNDED, with_normals=True)

@@ -40,16 +40,16 @@ def texels_per_work_item(samples: int) -> int:
 class TexelRays:
     """Ray generation for the k texels of one TexelSurface, `samples` rays per texel.
 
-    contact_tracer: Tracer over the *other* objects near this one (core.contact), or None.
+    contact_probe: core.contact.ContactProbe over the other objects near this one, or None.
     stream: distinguishes objects (and estimators) in the random streams.
     """
 
-    def __init__(self, surface, samples: int, seed: int = 0, stream: int = 0, contact_tracer=None):
+    def __init__(self, surface, samples: int, seed: int = 0, stream: int = 0, contact_probe=None):
         self.surface = surface
         self.samples = int(samples)
         self.seed = seed
         self.stream = stream
-        self.contact_tracer = contact_tracer
+        self.contact_probe = contact_probe
         count = len(surface.positions)
         self.count = count
         per_item = texels_per_work_item(self.samples)
@@ -59,7 +59,7 @@ class TexelRays:
         # tilts away from the face normal (smooth shading, custom normals).  Flat faces
         # differ by float rounding only, which tilts no sampled ray measurably.
         self.tilted = np.einsum("nk,nk->n", surface.shading_normals, surface.geometric_normals) < FLAT_COSINE
-        self.contact = (texel_contact_states(contact_tracer, surface) if contact_tracer is not None
+        self.contact = (texel_contact_states(contact_probe, surface) if contact_probe is not None
                         else np.full(count, FREE, dtype=np.int8))
         if surface.position_dx is None:  # point samples (no footprint): the analytic tests
             self.axes = np.zeros((count, 2, 3), np.float32)
@@ -127,7 +127,7 @@ class TexelRays:
             shift = np.repeat(self.origins[rows] - surface.positions[rows], samples, axis=0)
             starts = origins.reshape(n, samples, 3)[partial].reshape(-1, 3) - shift
             faces = np.repeat(surface.geometric_normals[rows], samples, axis=0)
-            touching = points_in_contact(self.contact_tracer, starts, faces).reshape(-1, samples)
+            touching = points_in_contact(self.contact_probe, starts, faces).reshape(-1, samples)
             by_texel[partial] = np.where(touching, SKIP_DISTANCE, by_texel[partial])
         if with_normals:
             return texels, origins, directions, lengths, rng, normals
