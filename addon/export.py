@@ -44,6 +44,42 @@ def _mesh_arrays(mesh):
     return positions.reshape(-1, 3), triangles.reshape(-1, 3), loops, corner_normals
 
 
+def material_emission(material, log=None):
+    """Emitted radiance (3,) of a material: the Emission colour × strength of a Principled
+    BSDF, or an Emission shader's colour × strength, feeding the material output.
+    Emission driven by nodes (textures) cannot be evaluated yet: reported, inputs' own
+    values used.  None or a material without nodes emits nothing."""
+    zero = np.zeros(3)
+    if material is None or not material.use_nodes or material.node_tree is None:
+        return zero
+    output = next((n for n in material.node_tree.nodes
+                   if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+    if output is None or not output.inputs["Surface"].is_linked:
+        return zero
+    shader = output.inputs["Surface"].links[0].from_node
+    if shader.type == "BSDF_PRINCIPLED":
+        colour, strength = shader.inputs["Emission Color"], shader.inputs["Emission Strength"]
+    elif shader.type == "EMISSION":
+        colour, strength = shader.inputs["Color"], shader.inputs["Strength"]
+    else:
+        return zero
+    if (colour.is_linked or strength.is_linked) and log is not None:
+        log.warning(f"material '{material.name}': its emission is driven by nodes, which gibake cannot "
+                    "evaluate yet; using the inputs' own values")
+    return np.array(colour.default_value[:3], dtype=np.float64) * float(strength.default_value)
+
+
+def _triangle_emission(obj, mesh, log):
+    """(t, 3) float32 emitted radiance per loop triangle, or None when nothing emits."""
+    emissions = [material_emission(slot.material, log) for slot in obj.material_slots]
+    if not any(e.any() for e in emissions):
+        return None
+    material_index = np.empty(len(mesh.loop_triangles), dtype=np.int32)
+    mesh.loop_triangles.foreach_get("material_index", material_index)
+    table = np.array(emissions, dtype=np.float32)
+    return table[np.clip(material_index, 0, len(table) - 1)]
+
+
 def _loop_uvs(mesh, uv_name):
     layer = mesh.uv_layers.get(uv_name)
     if layer is None:
@@ -116,7 +152,7 @@ class ExportedTarget:
         self.loop_count = loop_count
 
 
-def export_scene(context, targets, uv_map=None, force_unwrap=False):
+def export_scene(context, targets, uv_map=None, force_unwrap=False, log=None):
     """Every visible geometry instance as a MeshInstance; targets flagged and given UVs.
 
     targets: original objects from resolve_targets.  uv_map: a UV map every target must
@@ -152,6 +188,7 @@ def export_scene(context, targets, uv_map=None, force_unwrap=False):
             if mesh is None:
                 continue
             positions, triangles, loops, corner_normals = _mesh_arrays(mesh)
+            emission = _triangle_emission(obj, mesh, log)
             corner_uvs = None
             uv_name = None
             if is_target:
@@ -173,10 +210,10 @@ def export_scene(context, targets, uv_map=None, force_unwrap=False):
                 loop_count = len(mesh.loops)
             if temporary:
                 obj.to_mesh_clear()
-            cached = (positions, triangles, corner_normals)
+            cached = (positions, triangles, corner_normals, emission)
             if not is_target:
                 local_cache[key] = cached
-        positions, triangles, corner_normals = cached
+        positions, triangles, corner_normals, emission = cached
         if len(triangles) == 0:
             continue
         index = len(instances)
@@ -188,6 +225,7 @@ def export_scene(context, targets, uv_map=None, force_unwrap=False):
             matrix_world=_matrix(inst.matrix_world),
             corner_uvs=corner_uvs if is_target else None,
             is_target=is_target,
+            triangle_emission=emission,
         ))
         if is_target:
             found[original.name] = ExportedTarget(original, index, uv_name, loops, loop_count)

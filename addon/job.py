@@ -27,17 +27,21 @@ class BakeJob:
         self.result = BakeResult()
         with self.result.timer.stage("export"):
             targets = resolve_targets(context, object_names)
-            self.instances, self.targets = export_scene(context, targets, uv_map, force_unwrap=force_unwrap)
+            self.instances, self.targets = export_scene(context, targets, uv_map, force_unwrap=force_unwrap,
+                                                        log=self.result.log)
             self.geometry = build_scene_geometry(self.instances)
             self.scene_lights = SceneLights()
             if settings.lighting != "ao":
                 from .export_lights import export_lights, export_world
 
+                from ..core.lights import EmissiveTriangles
+
                 log = self.result.log
-                self.scene_lights = SceneLights(
-                    export_lights(context.evaluated_depsgraph_get(), self.geometry.origin_shift, log),
-                    export_world(context.scene, log),
-                )
+                lights = export_lights(context.evaluated_depsgraph_get(), self.geometry.origin_shift, log)
+                emitters = EmissiveTriangles.from_geometry(self.geometry)
+                if emitters is not None:
+                    lights.append(emitters)
+                self.scene_lights = SceneLights(lights, export_world(context.scene, log))
         self.resolutions = {}
         if resolution_for is not None:
             self.resolutions = {t.instance_index: int(resolution_for(t.object)) for t in self.targets}

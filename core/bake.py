@@ -143,7 +143,7 @@ class SceneLights:
 
 
 def _light_power(light):
-    return light.strength if isinstance(light, SunLight) else light.power
+    return light.strength if isinstance(light, SunLight) else np.asarray(light.power)
 
 
 def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeResult,

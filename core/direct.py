@@ -18,7 +18,7 @@ import math
 import numpy as np
 
 from .lights import (
-    AreaLight, PointLight, SpotLight, SunLight, point_radiant_intensity, sample_area_light, sample_facing_disk,
+    AreaLight, EmissiveTriangles, sample_emissive_triangles, PointLight, SpotLight, SunLight, point_radiant_intensity, sample_area_light, sample_facing_disk,
     sample_sphere_cone,
     spot_attenuation,
 )
@@ -71,6 +71,16 @@ def _light_sample(light, origins, rng):
         if isinstance(light, SpotLight):
             irradiance = irradiance * spot_attenuation(light, -directions)[:, None]
         return directions, lengths, irradiance
+    if isinstance(light, EmissiveTriangles):
+        points, index = sample_emissive_triangles(light, rng.random(m), u1, u2)
+        to_light = points - origins
+        distance = np.linalg.norm(to_light, axis=1)
+        directions = to_light / np.maximum(distance, 1e-30)[:, None]
+        # Two-sided emitters; pdf per area = probability / area of the picked triangle.
+        cos_light = np.abs(np.einsum("mk,mk->m", directions, light.normals[index]))
+        weight = cos_light * light.areas[index] / np.maximum(light.probabilities[index], 1e-300)
+        irradiance = light.radiance[index] * (weight / np.maximum(distance ** 2, 1e-30))[:, None]
+        return directions, distance, irradiance
     if isinstance(light, AreaLight):
         points = sample_area_light(light, u1, u2)
         to_light = points - origins

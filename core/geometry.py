@@ -30,6 +30,8 @@ class MeshInstance:
     matrix_world: (4, 4) float64.
     corner_uvs: (t, 3, 2) float32 per-corner UVs of the bake UV map, or None.
     is_target: baked onto (True) or only an occluder (False).
+    triangle_emission: (t, 3) float32 emitted radiance per triangle (its material's
+        Emission colour × strength), or None for a mesh that emits nothing.
     """
 
     name: str
@@ -39,6 +41,7 @@ class MeshInstance:
     matrix_world: np.ndarray
     corner_uvs: np.ndarray = None
     is_target: bool = False
+    triangle_emission: np.ndarray = None
 
 
 @dataclass
@@ -53,6 +56,7 @@ class SceneGeometry:
     triangle_instance: (T,) int32 index into `instances`.
     origin_shift: (3,) float64.
     instance_triangle_ranges: list of (start, stop) into the triangle arrays.
+    triangle_emission: (T, 3) float32 emitted radiance per triangle (zeros: none).
     """
 
     vertices: np.ndarray
@@ -64,6 +68,7 @@ class SceneGeometry:
     instances: list
     instance_triangle_ranges: list = field(default_factory=list)
     kept_local_triangles: list = field(default_factory=list)
+    triangle_emission: np.ndarray = None
 
     @property
     def triangle_count(self) -> int:
@@ -106,6 +111,7 @@ def build_scene_geometry(instances) -> SceneGeometry:
     target whose every triangle has zero area.
     """
     world_vertex_blocks, tri_blocks, normal_blocks, gnormal_blocks, owner_blocks = [], [], [], [], []
+    emission_blocks = []
     kept_local = []
     world_points_all = []
     for inst in instances:
@@ -149,6 +155,9 @@ def build_scene_geometry(instances) -> SceneGeometry:
         normal_blocks.append(corner)
         gnormal_blocks.append(geometric)
         owner_blocks.append(np.full(len(kept), index, dtype=np.int32))
+        emission = inst.triangle_emission
+        emission_blocks.append(np.zeros((len(kept), 3), np.float32) if emission is None
+                               else np.asarray(emission, dtype=np.float32).reshape(-1, 3)[kept])
         ranges.append((triangle_base, triangle_base + len(kept)))
         vertex_base += len(world)
         triangle_base += len(kept)
@@ -166,4 +175,5 @@ def build_scene_geometry(instances) -> SceneGeometry:
         instances=list(instances),
         instance_triangle_ranges=ranges,
         kept_local_triangles=kept_local,
+        triangle_emission=cat(emission_blocks, (0, 3), np.float32),
     )

@@ -15,6 +15,8 @@ Cycles bake of the same file agree (tests/test_cycles_direct.py bakes both):
 * area of power P [W] and area A (square, rectangle, disk, ellipse): radiance P / (π A),
   one-sided, emitting along the light's local −Z (so it emits exactly P watts).
 * world of colour C and strength k: a uniform sky of radiance C·k.
+* emissive materials (Emission colour × strength): their triangles emit that radiance
+  from both sides, as Cycles' mesh lights do.
 
 Colours are linear RGB; powers multiply the colour.  Every function here is pure NumPy.
 """
@@ -81,6 +83,56 @@ class AreaLight:
     def radiance(self):
         # A one-sided Lambertian emitter of radiance L and area A emits π L A watts.
         return self.power / (math.pi * max(self.area, 1e-30))
+
+
+@dataclass
+class EmissiveTriangles:
+    """Every emitting triangle of the scene, sampled as one light.
+
+    corners: (m, 3, 3) float64 scene-space positions; normals: (m, 3) unit;
+    radiance: (m, 3) emitted radiance; areas: (m,).
+    """
+
+    name: str
+    corners: np.ndarray
+    normals: np.ndarray
+    radiance: np.ndarray
+    casts_shadow: bool = True
+
+    def __post_init__(self):
+        edges = np.cross(self.corners[:, 1] - self.corners[:, 0], self.corners[:, 2] - self.corners[:, 0])
+        self.areas = 0.5 * np.linalg.norm(edges, axis=1)
+        # Triangles are picked in proportion to the power they emit (area × mean radiance),
+        # so small bright emitters get their share of samples.
+        power = self.areas * self.radiance.mean(axis=1)
+        self.cdf = np.cumsum(power) / max(power.sum(), 1e-300)
+        self.probabilities = power / max(power.sum(), 1e-300)
+
+    @property
+    def power(self):
+        return (self.areas[:, None] * self.radiance).sum(axis=0) * math.pi
+
+    @classmethod
+    def from_geometry(cls, geometry):
+        """The emitting triangles of a SceneGeometry, or None when nothing emits."""
+        emission = geometry.triangle_emission
+        if emission is None or not np.any(emission > 0):
+            return None
+        rows = np.flatnonzero(np.any(emission > 0, axis=1))
+        corners = geometry.vertices[geometry.triangles[rows]].astype(np.float64)
+        return cls("emission", corners, geometry.geometric_normals[rows].astype(np.float64),
+                   emission[rows].astype(np.float64))
+
+
+def sample_emissive_triangles(light: EmissiveTriangles, u0, u1, u2):
+    """Points on emitting triangles, triangles chosen by power: (points (m, 3), triangle
+    indices (m,)).  u0 picks the triangle, u1, u2 the point (uniform by area)."""
+    index = np.minimum(np.searchsorted(light.cdf, u0, side="right"), len(light.cdf) - 1)
+    root = np.sqrt(u1)
+    b0, b1 = 1.0 - root, u2 * root
+    c = light.corners[index]
+    points = c[:, 0] * b0[:, None] + c[:, 1] * b1[:, None] + c[:, 2] * (1.0 - b0 - b1)[:, None]
+    return points, index
 
 
 @dataclass

@@ -1,6 +1,6 @@
 """Direct light against Cycles' Diffuse bake (Direct, no Color) of the same scene.
 
-One light of each kind (and a uniform world) over a floor with a resting cube and a smooth
+One light of each kind (and a uniform world, and an emissive mesh) over a floor with a resting cube and a smooth
 sphere.  Both bake 256 samples per texel; the means over thousands of texels are then
 within ~0.3 % of each other unless the light units differ, so the 1 % bound on the mean
 tests Blender's units, and a 5×5-blurred relative RMSE within 3 % tests the shape (cone,
@@ -31,6 +31,7 @@ LIGHTS = {
     "area-rectangle": dict(type="AREA", energy=400.0, shape="RECTANGLE", size=1.0, size_y=0.5),
     "area-ellipse": dict(type="AREA", energy=400.0, shape="ELLIPSE", size=1.2, size_y=0.6),
     "world": None,
+    "emission": "EMISSION",
 }
 
 
@@ -39,6 +40,18 @@ def build(kind):
     scene = bpy.context.scene
     scene.world = None
     spec = LIGHTS[kind]
+    if spec == "EMISSION":
+        # A small glowing panel tilted over the scene: a mesh light, no lamp.
+        bpy.ops.mesh.primitive_plane_add(size=1.0, location=(0.6, -0.4, 1.8), rotation=(math.radians(160), 0, 0))
+        panel = bpy.context.active_object
+        panel.name = "Panel"
+        glow = bpy.data.materials.new("Glow")
+        glow.use_nodes = True
+        principled = glow.node_tree.nodes["Principled BSDF"]
+        principled.inputs["Emission Color"].default_value = (1.0, 0.7, 0.4, 1.0)
+        principled.inputs["Emission Strength"].default_value = 8.0
+        panel.data.materials.append(glow)
+        return
     if spec is None:
         world = bpy.data.worlds.new("Sky")
         world.use_nodes = True
@@ -66,7 +79,8 @@ def cycles_diffuse_direct(obj):
 def test_direct_light_matches_cycles(tmp_path, kind):
     build(kind)
     reference = {name: cycles_diffuse_direct(bpy.data.objects[name]) for name in ("Floor", "Cube", "Ball")}
-    code = run(["bake", "--lighting", "direct", "--uv-map", "UVMap", "--samples", str(SAMPLES), "--margin", "0",
+    code = run(["bake", "--lighting", "direct", "--objects", *reference, "--uv-map", "UVMap",
+                "--samples", str(SAMPLES), "--margin", "0",
                 "--resolution", str(RES), "--out", str(tmp_path), "--quiet"], with_scene=False)
     assert code == 0
     ours_all, theirs_all, blurred_diff = [], [], []
