@@ -17,6 +17,16 @@ MAX_RESOLUTION = 32768
 
 
 def available_memory_bytes() -> int:
+    """Memory a bake can use now: Linux's MemAvailable (free memory plus reclaimable page
+    cache; SC_AVPHYS_PAGES alone counts only free pages and refuses bakes that would fit),
+    else the free physical pages, else a conservative 8 GiB."""
+    try:
+        with open("/proc/meminfo", encoding="ascii") as f:
+            for line in f:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except (OSError, ValueError, IndexError):
+        pass
     try:
         return int(os.sysconf("SC_AVPHYS_PAGES") * os.sysconf("SC_PAGE_SIZE"))
     except (ValueError, OSError, AttributeError):
