@@ -101,7 +101,13 @@ class GIBAKE_OT_bake(bpy.types.Operator):
         from .apply import apply_bake
 
         log = self._job.result.log
-        apply_bake(self._job, context.scene.gibake, log)
+        try:
+            apply_bake(self._job, context.scene.gibake, log)
+        except OSError as exc:
+            # An unwritable output folder: say where, instead of a traceback.
+            self.report({"ERROR"}, f"GIBake: cannot write the lightmaps: {exc.strerror or exc} "
+                                   f"({exc.filename or context.scene.gibake.output_dir})")
+            return {"CANCELLED"}
         for warning in log.warnings:
             self.report({"WARNING"}, warning)
         lightmaps = self._job.result.lightmaps
