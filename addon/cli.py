@@ -52,6 +52,8 @@ def build_parser(with_scene: bool) -> argparse.ArgumentParser:
     bake.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
     bake.add_argument("--threads", type=int, default=0, help="worker threads (default: all cores)")
     bake.add_argument("--margin", type=int, default=4, help="dilation in texels around UV charts (default: 4)")
+    bake.add_argument("--bounces", type=int, default=None,
+                      help="diffuse bounces of indirect light (default: the scene's Cycles diffuse bounces)")
     bake.add_argument("--out", default="out", help="output folder (default: out/)")
     bake.add_argument("--save", action="store_true",
                       help="store new xatlas unwraps as UV map 'GIBake' and save the .blend")
@@ -68,7 +70,7 @@ def bake_loaded_file(args, started_at, load_seconds=0.0) -> int:
     """Bake the file bpy has loaded, with parsed args.  Returns an exit code."""
     import bpy
 
-    from .export import scene_ao_distance, store_unwrap
+    from .export import scene_ao_distance, scene_diffuse_bounces, store_unwrap
     from .job import BakeJob
 
     scene = bpy.context.scene
@@ -81,6 +83,7 @@ def bake_loaded_file(args, started_at, load_seconds=0.0) -> int:
         seed=args.seed,
         threads=args.threads,
         margin=args.margin,
+        bounces=scene_diffuse_bounces(scene) if args.bounces is None else args.bounces,
     )
     job = BakeJob(bpy.context, settings, args.objects, args.uv_map, started_at=started_at)
     result = job.result

@@ -44,6 +44,12 @@ def _mesh_arrays(mesh):
     return positions.reshape(-1, 3), triangles.reshape(-1, 3), loops, corner_normals
 
 
+def scene_diffuse_bounces(scene) -> int:
+    """The diffuse bounce limit a Cycles bake of this scene uses (Light Paths › Diffuse)."""
+    cycles = getattr(scene, "cycles", None)
+    return int(getattr(cycles, "diffuse_bounces", 4)) if cycles is not None else 4
+
+
 def material_emission(material, log=None):
     """Emitted radiance (3,) of a material: the Emission colour × strength of a Principled
     BSDF, or an Emission shader's colour × strength, feeding the material output.
@@ -69,15 +75,58 @@ def material_emission(material, log=None):
     return np.array(colour.default_value[:3], dtype=np.float64) * float(strength.default_value)
 
 
+# Cycles' surface for an object without material: a diffuse grey of 0.8.
+DEFAULT_ALBEDO = (0.8, 0.8, 0.8)
+
+
+def material_albedo(material, log=None):
+    """Diffuse albedo (3,) of a material: a Principled BSDF's Base Color or a Diffuse BSDF's
+    Color feeding the output.  A colour driven by nodes (an image texture) cannot be
+    evaluated yet: reported, and the input's own value used.  A material gibake cannot read
+    at all (other shaders) is reported and taken as the default grey."""
+    if material is None:
+        return np.array(DEFAULT_ALBEDO)
+    if not material.use_nodes or material.node_tree is None:
+        return np.array(material.diffuse_color[:3], dtype=np.float64)
+    output = next((n for n in material.node_tree.nodes
+                   if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+    if output is None or not output.inputs["Surface"].is_linked:
+        return np.zeros(3)  # Cycles renders a surface without shader black
+    shader = output.inputs["Surface"].links[0].from_node
+    if shader.type == "EMISSION":
+        return np.zeros(3)
+    if shader.type not in ("BSDF_PRINCIPLED", "BSDF_DIFFUSE"):
+        if log is not None:
+            log.warning(f"material '{material.name}': a {shader.type.lower()} shader cannot be evaluated; "
+                        f"using a diffuse albedo of {DEFAULT_ALBEDO[0]}")
+        return np.array(DEFAULT_ALBEDO)
+    colour = shader.inputs["Base Color" if shader.type == "BSDF_PRINCIPLED" else "Color"]
+    if colour.is_linked and log is not None:
+        log.warning(f"material '{material.name}': its base colour is driven by nodes, which gibake cannot "
+                    "evaluate yet; using the input's own value")
+    return np.array(colour.default_value[:3], dtype=np.float64)
+
+
+def _per_triangle(mesh, values):
+    """Expand one value per material slot to one per loop triangle: (t, 3) float32."""
+    material_index = np.empty(len(mesh.loop_triangles), dtype=np.int32)
+    mesh.loop_triangles.foreach_get("material_index", material_index)
+    table = np.array(values, dtype=np.float32).reshape(-1, 3)
+    return table[np.clip(material_index, 0, len(table) - 1)]
+
+
+def _triangle_albedo(obj, mesh, log):
+    """(t, 3) float32 diffuse albedo per loop triangle."""
+    albedos = [material_albedo(slot.material, log) for slot in obj.material_slots] or [np.array(DEFAULT_ALBEDO)]
+    return _per_triangle(mesh, albedos)
+
+
 def _triangle_emission(obj, mesh, log):
     """(t, 3) float32 emitted radiance per loop triangle, or None when nothing emits."""
     emissions = [material_emission(slot.material, log) for slot in obj.material_slots]
     if not any(e.any() for e in emissions):
         return None
-    material_index = np.empty(len(mesh.loop_triangles), dtype=np.int32)
-    mesh.loop_triangles.foreach_get("material_index", material_index)
-    table = np.array(emissions, dtype=np.float32)
-    return table[np.clip(material_index, 0, len(table) - 1)]
+    return _per_triangle(mesh, emissions)
 
 
 def _loop_uvs(mesh, uv_name):
@@ -189,6 +238,7 @@ def export_scene(context, targets, uv_map=None, force_unwrap=False, log=None):
                 continue
             positions, triangles, loops, corner_normals = _mesh_arrays(mesh)
             emission = _triangle_emission(obj, mesh, log)
+            albedo = _triangle_albedo(obj, mesh, log)
             corner_uvs = None
             uv_name = None
             if is_target:
@@ -210,10 +260,10 @@ def export_scene(context, targets, uv_map=None, force_unwrap=False, log=None):
                 loop_count = len(mesh.loops)
             if temporary:
                 obj.to_mesh_clear()
-            cached = (positions, triangles, corner_normals, emission)
+            cached = (positions, triangles, corner_normals, emission, albedo)
             if not is_target:
                 local_cache[key] = cached
-        positions, triangles, corner_normals, emission = cached
+        positions, triangles, corner_normals, emission, albedo = cached
         if len(triangles) == 0:
             continue
         index = len(instances)
@@ -226,6 +276,7 @@ def export_scene(context, targets, uv_map=None, force_unwrap=False, log=None):
             corner_uvs=corner_uvs if is_target else None,
             is_target=is_target,
             triangle_emission=emission,
+            triangle_albedo=albedo,
         ))
         if is_target:
             found[original.name] = ExportedTarget(original, index, uv_name, loops, loop_count)

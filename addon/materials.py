@@ -87,8 +87,8 @@ def add_lightmap_nodes(material, image, uv_map: str, lighting: str):
     tree.links.new(uv_node.outputs["UV"], tex.inputs["Vector"])
     added = [uv_node, tex]
     replaced = []
-    # AO multiplies the diffuse colour.  Light maps (DIRECT, ...) are added as an image node
-    # for now; wiring them in as the diffuse lighting comes with the indirect bake.
+    # AO multiplies the diffuse colour.  Light maps (DIRECT, INDIRECT, FULL) are added as an
+    # image node for now; wiring them in as the diffuse lighting in Eevee is still to come.
     for i, bsdf in enumerate(bsdfs if lighting == "AO" else []):
         colour = bsdf.inputs[COLOUR_INPUTS[bsdf.type]]
         mix = tree.nodes.new("ShaderNodeMix")

@@ -23,7 +23,7 @@ TIMER_INTERVAL = 0.02
 def core_settings(scene):
     """core.bake.BakeSettings from the scene's GI Bake panel."""
     from ..core.bake import BakeSettings  # heavy (Embree, numba): imported when baking only
-    from .export import scene_ao_distance
+    from .export import scene_ao_distance, scene_diffuse_bounces
 
     ui = scene.gibake
     return BakeSettings(
@@ -35,6 +35,7 @@ def core_settings(scene):
         seed=ui.seed,
         threads=ui.threads,
         margin=ui.margin,
+        bounces=scene_diffuse_bounces(scene) if ui.use_scene_bounces else ui.bounces,
     )
 
 

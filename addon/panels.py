@@ -65,6 +65,11 @@ class GIBAKE_PT_quality(_RenderPanel, bpy.types.Panel):
         row = layout.row()
         row.enabled = not ui.use_world_ao_distance
         row.prop(ui, "ao_distance")
+        if ui.lighting in ("INDIRECT", "FULL"):
+            layout.prop(ui, "use_scene_bounces")
+            row = layout.row()
+            row.enabled = not ui.use_scene_bounces
+            row.prop(ui, "bounces")
         layout.prop(ui, "seed")
         layout.prop(ui, "threads")
 

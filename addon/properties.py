@@ -10,6 +10,8 @@ from bpy.props import BoolProperty, EnumProperty, FloatProperty, IntProperty, Po
 LIGHTING_ITEMS = [
     ("AO", "Ambient Occlusion", "Occlusion within the AO distance, 1 = unoccluded"),
     ("DIRECT", "Direct Light", "Irradiance / π from lights and the world, as Cycles' Diffuse bake (Direct, no Color)"),
+    ("INDIRECT", "Indirect Light", "Irradiance / π of light that bounced, as Cycles' Diffuse bake (Indirect)"),
+    ("FULL", "Full Light", "Direct and indirect light together"),
 ]
 METHOD_ITEMS = [
     ("BRUTE", "Brute Force", "Monte Carlo reference: every texel traces all its rays"),
@@ -64,6 +66,10 @@ class GIBakeSceneSettings(bpy.types.PropertyGroup):
     margin: IntProperty(name="Margin", description="Dilation in texels around UV charts", default=4, min=0, max=64)
     output_dir: StringProperty(name="Output", default="//gibake/", subtype="DIR_PATH")
     image_format: EnumProperty(name="Format", items=FORMAT_ITEMS, default="EXR_HALF")
+    use_scene_bounces: BoolProperty(
+        name="Scene Bounces", default=True,
+        description="Use Render › Light Paths › Diffuse bounces, as a Cycles bake of this file does")
+    bounces: IntProperty(name="Bounces", description="Diffuse bounces of indirect light", default=4, min=0, max=128)
     seed: IntProperty(name="Seed", default=0, min=0)
     threads: IntProperty(name="Threads", description="0: all cores", default=0, min=0, max=1024)
 

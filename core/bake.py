@@ -18,6 +18,7 @@ import numpy as np
 from . import memory
 from .ao import ao_brute_force_steps
 from .direct import direct_light_steps
+from .indirect import indirect_light_steps
 from .contact import contact_probe_for
 from .dilate import dilate
 from .errors import BakeCancelled, BakeInputError
@@ -28,7 +29,7 @@ from .texels import rasterize_texels, texel_surface
 from .tracer import Tracer, default_thread_count
 from .unwrap import unwrap_xatlas
 
-LIGHTING_MODES = ("ao", "direct")
+LIGHTING_MODES = ("ao", "direct", "indirect", "full")
 METHODS = ("brute",)
 STAGES = ("load", "export", "unwrap", "texels", "trace", "post", "write")
 
@@ -43,6 +44,7 @@ class BakeSettings:
     seed: int = 0
     threads: int = 0  # 0: all cores
     margin: int = 4
+    bounces: int = 4  # diffuse scatterings of indirect light (Cycles' Diffuse bounce limit)
 
     def validate(self):
         if self.lighting not in LIGHTING_MODES:
@@ -56,6 +58,8 @@ class BakeSettings:
             raise BakeInputError(f"AO distance must be a finite number ≥ 0 (got {self.ao_distance})")
         if int(self.margin) < 0:
             raise BakeInputError(f"margin must be ≥ 0 (got {self.margin})")
+        if int(self.bounces) < 0:
+            raise BakeInputError(f"bounces must be ≥ 0 (got {self.bounces})")
         if int(self.threads) < 0:
             raise BakeInputError(f"threads must be ≥ 0 (got {self.threads})")
 
@@ -219,11 +223,8 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
                     stream=order, contact_probe=contact_probe, should_stop=should_stop,
                 )
             else:
-                world = None if scene_lights.world is None else scene_lights.world.radiance
-                steps = direct_light_steps(
-                    tracer, surface, scene_lights.lights, world, settings.samples, settings.seed,
-                    stream=order, contact_probe=contact_probe, should_stop=should_stop,
-                )
+                steps = _light_steps(settings, tracer, geometry, surface, scene_lights, order, contact_probe,
+                                     should_stop)
             while True:
                 with timer.stage("trace"):
                     try:
@@ -254,6 +255,31 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
     finally:
         result.rays += tracer.rays_traced
         tracer.close()
+
+
+def _light_steps(settings, tracer, geometry, surface, scene_lights, stream, contact_probe, should_stop):
+    """Direct, indirect or both ('full'), as one generator of fractions returning (k, 3) E/π."""
+    world = None if scene_lights.world is None else scene_lights.world.radiance
+    parts = []
+    if settings.lighting in ("direct", "full"):
+        parts.append(lambda: direct_light_steps(
+            tracer, surface, scene_lights.lights, world, settings.samples, settings.seed,
+            stream=stream, contact_probe=contact_probe, should_stop=should_stop))
+    if settings.lighting in ("indirect", "full"):
+        parts.append(lambda: indirect_light_steps(
+            tracer, geometry, surface, scene_lights.lights, world, settings.samples, settings.bounces,
+            settings.seed, stream=stream, contact_probe=contact_probe, should_stop=should_stop))
+    total = None
+    for number, make in enumerate(parts):
+        steps = make()
+        while True:
+            try:
+                fraction = next(steps)
+            except StopIteration as finished:
+                total = finished.value if total is None else total + finished.value
+                break
+            yield (number + fraction) / len(parts)
+    return total
 
 
 def bake(geometry, target_indices, settings: BakeSettings, should_stop=None, cache_dir=None,

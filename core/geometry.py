@@ -32,6 +32,7 @@ class MeshInstance:
     is_target: baked onto (True) or only an occluder (False).
     triangle_emission: (t, 3) float32 emitted radiance per triangle (its material's
         Emission colour × strength), or None for a mesh that emits nothing.
+    triangle_albedo: (t, 3) float32 diffuse albedo per triangle, or None (grey 0.8).
     """
 
     name: str
@@ -42,6 +43,7 @@ class MeshInstance:
     corner_uvs: np.ndarray = None
     is_target: bool = False
     triangle_emission: np.ndarray = None
+    triangle_albedo: np.ndarray = None
 
 
 @dataclass
@@ -57,6 +59,7 @@ class SceneGeometry:
     origin_shift: (3,) float64.
     instance_triangle_ranges: list of (start, stop) into the triangle arrays.
     triangle_emission: (T, 3) float32 emitted radiance per triangle (zeros: none).
+    triangle_albedo: (T, 3) float32 diffuse albedo per triangle.
     """
 
     vertices: np.ndarray
@@ -69,6 +72,7 @@ class SceneGeometry:
     instance_triangle_ranges: list = field(default_factory=list)
     kept_local_triangles: list = field(default_factory=list)
     triangle_emission: np.ndarray = None
+    triangle_albedo: np.ndarray = None
 
     @property
     def triangle_count(self) -> int:
@@ -111,7 +115,7 @@ def build_scene_geometry(instances) -> SceneGeometry:
     target whose every triangle has zero area.
     """
     world_vertex_blocks, tri_blocks, normal_blocks, gnormal_blocks, owner_blocks = [], [], [], [], []
-    emission_blocks = []
+    emission_blocks, albedo_blocks = [], []
     kept_local = []
     world_points_all = []
     for inst in instances:
@@ -155,6 +159,9 @@ def build_scene_geometry(instances) -> SceneGeometry:
         normal_blocks.append(corner)
         gnormal_blocks.append(geometric)
         owner_blocks.append(np.full(len(kept), index, dtype=np.int32))
+        albedo = inst.triangle_albedo
+        albedo_blocks.append(np.full((len(kept), 3), 0.8, np.float32) if albedo is None
+                             else np.asarray(albedo, dtype=np.float32).reshape(-1, 3)[kept])
         emission = inst.triangle_emission
         emission_blocks.append(np.zeros((len(kept), 3), np.float32) if emission is None
                                else np.asarray(emission, dtype=np.float32).reshape(-1, 3)[kept])
@@ -176,4 +183,5 @@ def build_scene_geometry(instances) -> SceneGeometry:
         instance_triangle_ranges=ranges,
         kept_local_triangles=kept_local,
         triangle_emission=cat(emission_blocks, (0, 3), np.float32),
+        triangle_albedo=cat(albedo_blocks, (0, 3), np.float32),
     )

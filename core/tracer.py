@@ -148,7 +148,7 @@ class Tracer:
         self._count(count)
         return result
 
-    def intersect(self, origins, directions, max_distances=np.float32(1e30)):
+    def intersect(self, origins, directions, max_distances=np.float32(1e30), parallel=True):
         """Closest hit per ray.
 
         Returns (triangle (n,) int32, −1 on a miss; distance (n,) float32, max_distance on a
@@ -174,6 +174,10 @@ class Tracer:
             u[batch] = out["u"]
             v[batch] = out["v"]
 
-        self._map(trace, count)
+        if parallel:
+            self._map(trace, count)
+        else:  # from inside a pool worker: submitting to the pool again could deadlock
+            for batch in self._batches(count):
+                trace(batch)
         self._count(count)
         return triangle, tfar, u, v

@@ -43,13 +43,26 @@ def mesh_from_arrays(name, vertices, faces):
     return obj
 
 
-def cycles_bake(obj, resolution, samples, bake_type="AO", pass_filter=None):
+def use_diffuse_bsdf(material, colour=(0.8, 0.8, 0.8)):
+    """Replace a node material's Principled BSDF by a Diffuse BSDF of `colour` (a pure
+    Lambertian surface: the Principled BSDF's specular layer takes ~4 % of its energy)."""
+    tree = material.node_tree
+    principled = tree.nodes.get("Principled BSDF")
+    if principled is not None:
+        tree.nodes.remove(principled)
+    diffuse = tree.nodes.new("ShaderNodeBsdfDiffuse")
+    diffuse.inputs["Color"].default_value = (*colour, 1.0)
+    tree.links.new(diffuse.outputs["BSDF"], tree.nodes["Material Output"].inputs["Surface"])
+
+
+def cycles_bake(obj, resolution, samples, bake_type="AO", pass_filter=None, diffuse_bsdf=False):
     """Cycles' bake of obj onto its active UV map: (res, res, 4) float32, row 0 = v 0.
 
     bake_type 'AO', or 'DIFFUSE' with pass_filter such as {'DIRECT'} (no 'COLOR': the
     lighting alone, irradiance / π).  The image starts with alpha 0 and margin 0, so
     alpha == 1 marks the texels Cycles baked.  Adaptive sampling is off so every texel gets
-    all samples.
+    all samples.  diffuse_bsdf: the bake material shades with a Diffuse BSDF (0.8), so
+    indirect light bounces off Lambertian surfaces.
     """
     scene = bpy.context.scene
     scene.cycles.samples = samples
@@ -58,6 +71,8 @@ def cycles_bake(obj, resolution, samples, bake_type="AO", pass_filter=None):
     image.pixels.foreach_set(np.zeros(resolution * resolution * 4, np.float32))
     material = bpy.data.materials.new(f"{obj.name}_bake")
     material.use_nodes = True
+    if diffuse_bsdf:
+        use_diffuse_bsdf(material)
     node = material.node_tree.nodes.new("ShaderNodeTexImage")
     node.image = image
     material.node_tree.nodes.active = node

@@ -80,7 +80,7 @@ BAD_INPUTS = [
     (["--resolution", "100000"], "above the maximum"),
     (["--resolution", "30000"], "GiB"),
     (["--samples", "0"], "samples must be at least 1"),
-    (["--lighting", "full"], "invalid choice"),
+    (["--lighting", "glossy"], "invalid choice"),
     (["--resolution", "abc"], "invalid int value"),
 ]
 

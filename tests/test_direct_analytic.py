@@ -92,3 +92,44 @@ def test_occluder_casts_a_shadow_and_shadowless_light_does_not():
     assert np.all(light_at(pts, (0, 0, 1), [sun], occluders=[roof]) == 0.0)
     sun.casts_shadow = False
     assert np.allclose(light_at(pts, (0, 0, 1), [sun], occluders=[roof]), 1.0 / math.pi)
+
+
+def inward_box(emission, albedo):
+    """A closed unit box seen from inside: every face emits `emission` and has `albedo`."""
+    from scenes import box
+
+    inst = box("Room", (-1, -1, -1), (1, 1, 1), is_target=True)
+    inst.triangles = inst.triangles[:, ::-1].copy()
+    inst.corner_normals = -inst.corner_normals[:, ::-1]
+    inst.corner_uvs = inst.corner_uvs[:, ::-1].copy()
+    count = len(inst.triangles)
+    inst.triangle_emission = np.full((count, 3), emission, np.float32)
+    inst.triangle_albedo = np.full((count, 3), albedo, np.float32)
+    return inst
+
+
+def test_closed_emissive_box_after_k_bounces():
+    # Inside a closed box of emission Le and albedo ρ the light arriving anywhere after at
+    # most k scatterings is Le (1 − ρ^(k+1)) / (1 − ρ) (REFERENCE.md §3): the walls' own
+    # emission, seen directly, is the k = 0 term.  Texels near the box's edges are left
+    # out: there, area-sampling the adjacent wall has a heavy-tailed estimate (1/d²) whose
+    # sample mean sits below its expectation until very many samples.  Path vertices of
+    # later bounces land anywhere, edges included, so k = 3 carries some of that skew
+    # (measured −2.1 % at 128 samples; the bound is 3 %).  MIS with cosine sampling of the
+    # emitters would remove it.
+    from gibake.core.lights import EmissiveTriangles
+    from gibake.core.texels import rasterize_texels, texel_surface
+
+    le, rho = 0.5, 0.6
+    inst = inward_box(le, rho)
+    geometry = geometry_of(inst)
+    lights = SceneLights([EmissiveTriangles.from_geometry(geometry)], None)
+    texels = rasterize_texels(inst.corner_uvs, 24, 24)
+    positions = texel_surface(texels, geometry, 0).positions
+    inner = np.sort(np.abs(positions), axis=1)[:, 1] < 0.6  # ≥ 0.4 from every edge
+    assert inner.sum() > 100
+    for bounces in (0, 1, 3):
+        settings = BakeSettings(lighting="full", resolution=24, samples=128, margin=0, bounces=bounces)
+        pixels = bake(geometry, [0], settings, scene_lights=lights).lightmaps[0].pixels.reshape(-1, 4)
+        expected = le * (1 - rho ** (bounces + 1)) / (1 - rho)
+        assert abs(pixels[texels.texel_index[inner], 0].mean() / expected - 1.0) < (0.02 if bounces < 2 else 0.03), bounces

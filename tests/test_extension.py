@@ -185,3 +185,26 @@ def test_direct_light_bake_from_the_operator(registered):
     # A sun straight down on an open floor: E/π = 2/π where nothing stands in the way.
     assert abs(np.percentile(pixels.reshape(-1, 4)[covered, 0], 90) - 2.0 / np.pi) < 1e-3
     assert bpy.ops.gibake.remove_lightmaps() == {"FINISHED"}
+
+
+def test_full_light_bake_uses_the_scene_bounces(registered):
+    scene = build_scene()
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    scene.collection.objects.link(sun)
+    scene.world = None
+    scene.gibake.lighting = "FULL"
+    scene.cycles.diffuse_bounces = 0  # no bounce: full light equals direct light
+    assert bpy.ops.gibake.bake() == {"FINISHED"}
+    full = np.empty(32 * 32 * 4, np.float32)
+    bpy.data.images["Floor_gibake_full"].pixels.foreach_get(full)
+    scene.gibake.lighting = "DIRECT"
+    assert bpy.ops.gibake.bake() == {"FINISHED"}
+    direct = np.empty(32 * 32 * 4, np.float32)
+    bpy.data.images["Floor_gibake_direct"].pixels.foreach_get(direct)
+    assert np.array_equal(full, direct)
+    scene.cycles.diffuse_bounces = 2
+    scene.gibake.lighting = "FULL"
+    assert bpy.ops.gibake.bake() == {"FINISHED"}
+    bounced = np.empty(32 * 32 * 4, np.float32)
+    bpy.data.images["Floor_gibake_full"].pixels.foreach_get(bounced)
+    assert bounced.reshape(-1, 4)[:, 0].mean() > direct.reshape(-1, 4)[:, 0].mean()  # light off the boxes

@@ -1,0 +1,121 @@
+"""Indirect light at texels by path tracing with next-event estimation: light = E / π.
+
+The brute-force reference: from each footprint ray of a texel (core.texel_rays) a diffuse
+path is followed for up to `bounces` scatterings.  At every vertex the light that arrives
+there directly is estimated by sampling the lights (the same samplers as core.direct), and
+a uniform world is found by the continuing cosine-distributed ray escaping.  Emitters hit
+by a path add nothing (next-event estimation already counted them), so no light is
+counted twice.  The light reaching the texel straight from a source is direct, not here.
+
+A path's throughput is the product of the albedos of the vertices it scattered from
+(cosine sampling cancels the cosine and 1/π), so a vertex's contribution is
+throughput × albedo × E_direct/π; the texel stores the mean over its rays.  Hit surfaces
+are two-sided, their normals turned toward the arriving ray, as Cycles shades them.
+"""
+
+import math
+
+import numpy as np
+
+from .direct import SHADOW_SHORTEN, UNBOUNDED, _light_sample
+from .ray_offset import offset_ray_origin
+from .sampling import orthonormal_basis, sample_cosine_hemisphere
+from .texel_rays import TexelRays, run_items
+
+STEP_RAYS = 500_000
+
+
+def _hit_frames(geometry, triangle, u, v, directions):
+    """Hit points and normals facing the arriving rays.
+
+    Embree's (u, v) weight corners 1 and 2.  Returns (points (m, 3) float32, geometric
+    normals (m, 3) float32, shading normals (m, 3) float64).
+    """
+    corners = geometry.vertices[geometry.triangles[triangle]].astype(np.float64)
+    w = np.stack([1.0 - u - v, u, v], axis=1).astype(np.float64)
+    points = np.einsum("mc,mcj->mj", w, corners)
+    ground = geometry.geometric_normals[triangle].astype(np.float64)
+    shading = np.einsum("mc,mcj->mj", w, geometry.corner_normals[triangle].astype(np.float64))
+    shading /= np.maximum(np.linalg.norm(shading, axis=1, keepdims=True), 1e-30)
+    facing = np.where(np.einsum("mk,mk->m", ground, directions) > 0.0, -1.0, 1.0)[:, None]
+    return points.astype(np.float32), (ground * facing).astype(np.float32), shading * facing
+
+
+def _direct_at(tracer, lights, points, ground, shading, rng):
+    """E/π from the lights at hit points (one sample per light): (m, 3) float64."""
+    origins = offset_ray_origin(points, ground)
+    start = origins.astype(np.float64)
+    total = np.zeros((len(points), 3))
+    for light in lights:
+        to_light, length, irradiance = _light_sample(light, start, rng)
+        cosine = np.einsum("mk,mk->m", to_light, shading)
+        lit = (cosine > 0.0) & (np.einsum("mk,mk->m", to_light, ground) > 0.0) & np.any(irradiance > 0.0, axis=1)
+        rows = np.flatnonzero(lit)
+        if not len(rows):
+            continue
+        if light.casts_shadow:
+            visible = ~tracer.occluded(origins[rows], to_light[rows].astype(np.float32),
+                                       (length[rows] * (1.0 - SHADOW_SHORTEN)).astype(np.float32), parallel=False)
+            rows = rows[visible]
+        total[rows] += irradiance[rows] * cosine[rows, None]
+    return total / math.pi
+
+
+def indirect_light_steps(tracer, geometry, surface, lights, world_radiance, samples: int, bounces: int,
+                         seed: int = 0, stream: int = 0, contact_probe=None, should_stop=None):
+    """Indirect light per texel, as steps (fraction yielded); returns (k, 3) float32 E/π.
+
+    geometry: the SceneGeometry the tracer was built from (albedos, normals of hits).
+    bounces: scatterings a path may take (Cycles' diffuse bounce limit); 0 gives zeros.
+    """
+    count = len(surface.positions)
+    values = np.zeros((count, 3), dtype=np.float32)
+    world = None if world_radiance is None else np.asarray(world_radiance, dtype=np.float64)
+    has_world = world is not None and bool(world.any())
+    if count == 0 or bounces < 1 or (not lights and not has_world):
+        return values
+    albedo = geometry.triangle_albedo.astype(np.float64)
+    rays = TexelRays(surface, samples, seed, stream + 7919, contact_probe)
+
+    def bake_item(index):
+        texels, origins, directions, lengths, rng = rays.item_rays(index, UNBOUNDED)
+        n = texels.stop - texels.start
+        total = np.zeros((n * samples, 3))
+        alive = np.flatnonzero(lengths > 0.0)  # rays starting on another object carry nothing
+        throughput = np.ones((len(alive), 3))
+        ray_o, ray_d = origins[alive], directions[alive]
+        for bounce in range(1, bounces + 1):
+            triangle, _, u, v = tracer.intersect(ray_o, ray_d, UNBOUNDED, parallel=False)
+            hit = triangle >= 0
+            if bounce > 1 and has_world:
+                escaped = ~hit
+                total[alive[escaped]] += throughput[escaped] * world
+            alive, throughput, ray_d = alive[hit], throughput[hit], ray_d[hit]
+            if not len(alive):
+                break
+            points, ground, shading = _hit_frames(geometry, triangle[hit], u[hit], v[hit], ray_d)
+            throughput = throughput * albedo[triangle[hit]]
+            if lights:
+                total[alive] += throughput * _direct_at(tracer, lights, points, ground, shading, rng)
+            # Continue with a cosine-distributed direction about the hit's shading normal.
+            local = sample_cosine_hemisphere(rng.random(len(alive)), rng.random(len(alive)))
+            t, b = orthonormal_basis(shading.astype(np.float32))
+            ray_d = (local[:, 0:1] * t + local[:, 1:2] * b + local[:, 2:3] * shading).astype(np.float32)
+            above = np.einsum("mk,mk->m", ray_d, ground) > 0.0
+            alive, throughput, ray_d = alive[above], throughput[above], ray_d[above]
+            ray_o = offset_ray_origin(points[above], ground[above])
+            if not len(alive):
+                break
+        else:
+            # The last vertex's continuing ray only looks for the sky: world light that
+            # scattered `bounces` times.
+            if has_world and len(alive):
+                open_sky = ~tracer.occluded(ray_o, ray_d, UNBOUNDED, parallel=False)
+                total[alive[open_sky]] += throughput[open_sky] * world
+        return total.reshape(n, samples, 3).mean(axis=1).astype(np.float32)
+
+    for fraction, results in run_items(tracer, rays, bake_item, should_stop, STEP_RAYS):
+        for texels, value in results:
+            values[texels] = value
+        yield fraction
+    return values

@@ -1,0 +1,77 @@
+"""Indirect (and full) light against Cycles' Diffuse bake with Indirect (and Direct).
+
+Every object shades with a Diffuse BSDF of albedo 0.8 in both bakers, so the bounces are
+Lambertian on both sides (a Principled BSDF's specular layer takes ~4 % of the bounced
+energy in Cycles, which gibake's diffuse-only surfaces do not model yet).  Cycles' indirect
+clamp is off.  512 samples each: path-traced indirect light is noisier than direct, and
+the bounds (1 % on the mean, 3 % on the 5×5-blurred relative RMSE, over all covered
+texels) hold with room to spare at that count (measured: 0.1–0.4 %, ≤ 2 %).
+"""
+
+import math
+
+import numpy as np
+import pytest
+
+bpy = pytest.importorskip("bpy")
+
+from gibake.addon.cli import run  # noqa: E402
+from gibake.core.images import read_image  # noqa: E402
+
+import blend_builders  # noqa: E402
+from test_cycles_ao import masked_box_blur  # noqa: E402
+
+RES = 32
+SAMPLES = 512
+OBJECTS = ("Floor", "Cube", "Ball")
+
+
+def build(kind):
+    blend_builders.box_on_floor_scene()
+    scene = bpy.context.scene
+    scene.world = None
+    scene.cycles.sample_clamp_indirect = 0.0
+    scene.cycles.diffuse_bounces = 3
+    if kind == "sky":
+        world = bpy.data.worlds.new("Sky")
+        world.use_nodes = True
+        world.node_tree.nodes["Background"].inputs["Color"].default_value = (0.5, 0.6, 0.8, 1.0)
+        scene.world = world
+        return
+    data = bpy.data.lights.new("Light", "SUN" if kind == "sun" else "POINT")
+    data.energy = 3.0 if kind == "sun" else 500.0
+    if kind == "point":
+        data.shadow_soft_size = 0.2
+    light = bpy.data.objects.new("Light", data)
+    scene.collection.objects.link(light)
+    light.location = (0.8, -0.6, 2.5)
+    light.rotation_euler = (math.radians(30), math.radians(10), 0.0)
+
+
+@pytest.mark.parametrize("kind,passes,lighting", [
+    ("sun", {"INDIRECT"}, "indirect"),
+    ("sky", {"INDIRECT"}, "indirect"),
+    ("point", {"DIRECT", "INDIRECT"}, "full"),
+])
+def test_indirect_light_matches_cycles(tmp_path, kind, passes, lighting):
+    build(kind)
+    reference = {name: blend_builders.cycles_bake(bpy.data.objects[name], RES, SAMPLES, "DIFFUSE", passes,
+                                                  diffuse_bsdf=True)
+                 for name in OBJECTS}
+    code = run(["bake", "--lighting", lighting, "--objects", *OBJECTS, "--uv-map", "UVMap", "--samples",
+                str(SAMPLES), "--margin", "0", "--resolution", str(RES), "--out", str(tmp_path), "--quiet"],
+               with_scene=False)
+    assert code == 0
+    ours_all, theirs_all, blurred = [], [], []
+    for name, theirs in reference.items():
+        ours = read_image(str(tmp_path / f"{name}.exr"))
+        both = (theirs[..., 3] == 1) & (ours[..., 3] == 1)
+        assert np.all(np.isfinite(ours)) and ours[..., :3].min() >= 0.0
+        ours_all.append(ours[..., :3][both])
+        theirs_all.append(theirs[..., :3][both])
+        lum_o, lum_t = ours[..., :3].mean(axis=2), theirs[..., :3].mean(axis=2)
+        blurred.append((masked_box_blur(lum_o, both) - masked_box_blur(lum_t, both))[both])
+    ours, theirs = np.concatenate(ours_all), np.concatenate(theirs_all)
+    relative = (ours.mean(axis=0) - theirs.mean(axis=0)) / theirs.mean(axis=0)
+    assert np.all(np.abs(relative) < 0.01), relative
+    assert np.sqrt(np.mean(np.concatenate(blurred) ** 2)) / theirs.mean() < 0.03
