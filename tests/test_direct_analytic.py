@@ -133,3 +133,25 @@ def test_closed_emissive_box_after_k_bounces():
         pixels = bake(geometry, [0], settings, scene_lights=lights).lightmaps[0].pixels.reshape(-1, 4)
         expected = le * (1 - rho ** (bounces + 1)) / (1 - rho)
         assert abs(pixels[texels.texel_index[inner], 0].mean() / expected - 1.0) < (0.02 if bounces < 2 else 0.03), bounces
+
+
+def test_white_furnace_open_box_reflects_the_sky_exactly():
+    # Albedo 1 under a uniform sky of radiance L: no energy is gained or lost, so with
+    # enough bounces every texel of a concave open box sees L (REFERENCE.md §3).  The box
+    # is shallow, so a path escapes within a few bounces and 12 bounces leave < 0.1 %.
+    from scenes import box
+
+    tray = box("Tray", (-1, -1, 0), (1, 1, 0.3), is_target=True)
+    keep = np.flatnonzero(np.arange(len(tray.triangles)) // 2 != 1)  # remove the lid
+    tray.triangles = tray.triangles[keep][:, ::-1].copy()  # inward: its inside is lit
+    tray.corner_normals = -tray.corner_normals[keep][:, ::-1]
+    tray.corner_uvs = tray.corner_uvs[keep][:, ::-1].copy()
+    tray.triangle_albedo = np.ones((len(keep), 3), np.float32)
+    geometry = geometry_of(tray)
+    sky = np.array([1.0, 0.5, 0.25])
+    settings = BakeSettings(lighting="full", resolution=24, samples=128, margin=0, bounces=12)
+    pixels = bake(geometry, [0], settings, scene_lights=SceneLights([], WorldLight(sky))).lightmaps[0].pixels
+    covered = pixels[..., 3] == 1.0
+    mean = pixels[..., :3][covered].mean(axis=0)
+    # Several hundred texels × 128 paths, each path's value bounded by L: well within 0.5 %.
+    assert np.allclose(mean, sky, rtol=0.005), mean
