@@ -50,6 +50,29 @@ def scene_diffuse_bounces(scene) -> int:
     return int(getattr(cycles, "diffuse_bounces", 4)) if cycles is not None else 4
 
 
+def _surface_shader(material):
+    """The shader feeding the active material output, as it was before a gibake hook."""
+    from .materials import replaced_link
+
+    output = next((n for n in material.node_tree.nodes
+                   if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+    if output is None:
+        return None
+    surface = output.inputs["Surface"]
+    original, replaced = replaced_link(material, output.name, surface.identifier)
+    if replaced:
+        return material.node_tree.nodes.get(original) if original else None
+    return surface.links[0].from_node if surface.is_linked else None
+
+
+def _input_is_driven(material, node, socket):
+    """Whether a shader input is driven by nodes, ignoring gibake's own lightmap nodes."""
+    from .materials import replaced_link
+
+    original, replaced = replaced_link(material, node.name, socket.identifier)
+    return original is not None if replaced else socket.is_linked
+
+
 def material_emission(material, log=None):
     """Emitted radiance (3,) of a material: the Emission colour × strength of a Principled
     BSDF, or an Emission shader's colour × strength, feeding the material output.
@@ -58,18 +81,17 @@ def material_emission(material, log=None):
     zero = np.zeros(3)
     if material is None or not material.use_nodes or material.node_tree is None:
         return zero
-    output = next((n for n in material.node_tree.nodes
-                   if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
-    if output is None or not output.inputs["Surface"].is_linked:
+    shader = _surface_shader(material)
+    if shader is None:
         return zero
-    shader = output.inputs["Surface"].links[0].from_node
     if shader.type == "BSDF_PRINCIPLED":
         colour, strength = shader.inputs["Emission Color"], shader.inputs["Emission Strength"]
     elif shader.type == "EMISSION":
         colour, strength = shader.inputs["Color"], shader.inputs["Strength"]
     else:
         return zero
-    if (colour.is_linked or strength.is_linked) and log is not None:
+    driven = _input_is_driven(material, shader, colour) or _input_is_driven(material, shader, strength)
+    if driven and log is not None:
         log.warning(f"material '{material.name}': its emission is driven by nodes, which gibake cannot "
                     "evaluate yet; using the inputs' own values")
     return np.array(colour.default_value[:3], dtype=np.float64) * float(strength.default_value)
@@ -88,11 +110,9 @@ def material_albedo(material, log=None):
         return np.array(DEFAULT_ALBEDO)
     if not material.use_nodes or material.node_tree is None:
         return np.array(material.diffuse_color[:3], dtype=np.float64)
-    output = next((n for n in material.node_tree.nodes
-                   if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
-    if output is None or not output.inputs["Surface"].is_linked:
+    shader = _surface_shader(material)
+    if shader is None:
         return np.zeros(3)  # Cycles renders a surface without shader black
-    shader = output.inputs["Surface"].links[0].from_node
     if shader.type == "EMISSION":
         return np.zeros(3)
     if shader.type not in ("BSDF_PRINCIPLED", "BSDF_DIFFUSE"):
@@ -101,7 +121,7 @@ def material_albedo(material, log=None):
                         f"using a diffuse albedo of {DEFAULT_ALBEDO[0]}")
         return np.array(DEFAULT_ALBEDO)
     colour = shader.inputs["Base Color" if shader.type == "BSDF_PRINCIPLED" else "Color"]
-    if colour.is_linked and log is not None:
+    if _input_is_driven(material, shader, colour) and log is not None:
         log.warning(f"material '{material.name}': its base colour is driven by nodes, which gibake cannot "
                     "evaluate yet; using the input's own value")
     return np.array(colour.default_value[:3], dtype=np.float64)

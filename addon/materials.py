@@ -5,6 +5,10 @@ lightmap's UV map, an Image Texture node with the lightmap, and, for AO, a Multi
 front of each diffuse BSDF's colour.  The links it replaced are recorded on the frame as
 JSON, so `remove_lightmap_nodes` restores the node tree exactly.
 
+A light map (direct, indirect or full light) instead becomes the surface's emission, base
+colour × lightmap, in place of the shader on the material output: Eevee and the viewport
+then show the baked lighting.
+
 A material can show one lightmap only, so a material that several baked objects share gets
 one copy per object, assigned through an object-linked material slot: the mesh (which may
 have several users) is not touched.  An object without materials gets a new one.  Each case
@@ -28,6 +32,19 @@ def _frame(material):
         return None
     node = material.node_tree.nodes.get(FRAME_NAME)
     return node if node is not None and RESTORE_KEY in node else None
+
+
+def replaced_link(material, node_name, socket_identifier):
+    """What fed a socket before gibake took it over: (from node name or None, True) when
+    gibake replaced it, (None, False) when gibake did not touch it.  Scene export uses it so
+    a baked material is read as it was before its lightmap was hooked in."""
+    frame = _frame(material)
+    if frame is None:
+        return None, False
+    for link in json.loads(frame[RESTORE_KEY])["links"]:
+        if link["to_node"] == node_name and link["to_socket"] == socket_identifier:
+            return link["from_node"], True
+    return None, False
 
 
 def remove_lightmap_nodes(material) -> bool:
@@ -62,8 +79,10 @@ def _socket(sockets, identifier):
 def add_lightmap_nodes(material, image, uv_map: str, lighting: str):
     """Add the lightmap to a node material (replacing an earlier gibake set-up).
 
-    Returns the number of BSDF colour inputs it now drives (0: nothing to multiply, or a
-    lighting other than AO; the image node is still added so it can be previewed).
+    AO multiplies each diffuse BSDF's colour; a light map (DIRECT, INDIRECT, FULL) becomes
+    the surface's emission, base colour × lightmap, in place of the shader on the output.
+    Returns the number of inputs it now drives (0: nothing to drive; the image node is
+    still added so it can be previewed).
     """
     remove_lightmap_nodes(material)
     had_nodes = bool(material.use_nodes)
@@ -87,34 +106,81 @@ def add_lightmap_nodes(material, image, uv_map: str, lighting: str):
     tree.links.new(uv_node.outputs["UV"], tex.inputs["Vector"])
     added = [uv_node, tex]
     replaced = []
-    # AO multiplies the diffuse colour.  Light maps (DIRECT, INDIRECT, FULL) are added as an
-    # image node for now; wiring them in as the diffuse lighting in Eevee is still to come.
-    for i, bsdf in enumerate(bsdfs if lighting == "AO" else []):
-        colour = bsdf.inputs[COLOUR_INPUTS[bsdf.type]]
-        mix = tree.nodes.new("ShaderNodeMix")
-        mix.data_type = "RGBA"
-        mix.blend_type = "MULTIPLY"
-        mix.inputs["Factor"].default_value = 1.0
-        mix.location = (x + 450.0, y - 250.0 * i)
-        a_input, b_input = mix.inputs[6], mix.inputs[7]  # the RGBA A and B sockets
-        if colour.is_linked:
-            link = colour.links[0]
-            replaced.append({
-                "to_node": bsdf.name, "to_socket": colour.identifier,
-                "from_node": link.from_node.name, "from_socket": link.from_socket.identifier,
-            })
-            tree.links.new(link.from_socket, a_input)
-        else:
-            replaced.append({"to_node": bsdf.name, "to_socket": colour.identifier,
-                             "from_node": None, "from_socket": None})
-            a_input.default_value = colour.default_value
-        tree.links.new(tex.outputs["Color"], b_input)
-        tree.links.new(mix.outputs[2], colour)  # the RGBA Result
-        added.append(mix)
+    if lighting == "AO":
+        # AO multiplies the diffuse colour of every diffuse BSDF.
+        for i, bsdf in enumerate(bsdfs):
+            colour = bsdf.inputs[COLOUR_INPUTS[bsdf.type]]
+            mix = _multiply_node(tree, colour, tex, (x + 450.0, y - 250.0 * i), bsdf, replaced)
+            tree.links.new(mix.outputs[2], colour)  # the RGBA Result
+            added.append(mix)
+        driven = len(bsdfs)
+    else:
+        driven = _show_light_map(tree, tex, (x, y), added, replaced)
     for node in added:
         node.parent = frame
     frame[RESTORE_KEY] = json.dumps({"nodes": [n.name for n in added], "links": replaced, "use_nodes": had_nodes})
-    return len(bsdfs)
+    return driven
+
+
+def _multiply_node(tree, colour, tex, location, owner, replaced):
+    """A Multiply mix of `colour`'s current source (link or value) and the lightmap.
+
+    Records the link it takes over in `replaced`; returns the mix node.
+    """
+    mix = tree.nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    mix.blend_type = "MULTIPLY"
+    mix.inputs["Factor"].default_value = 1.0
+    mix.location = location
+    a_input, b_input = mix.inputs[6], mix.inputs[7]  # the RGBA A and B sockets
+    if colour.is_linked:
+        link = colour.links[0]
+        replaced.append({"to_node": owner.name, "to_socket": colour.identifier,
+                         "from_node": link.from_node.name, "from_socket": link.from_socket.identifier})
+        tree.links.new(link.from_socket, a_input)
+    else:
+        replaced.append({"to_node": owner.name, "to_socket": colour.identifier,
+                         "from_node": None, "from_socket": None})
+        a_input.default_value = colour.default_value
+    tree.links.new(tex.outputs["Color"], b_input)
+    return mix
+
+
+def _show_light_map(tree, tex, location, added, replaced):
+    """Show a light map as the surface's diffuse lighting: emission of base colour ×
+    lightmap (outgoing radiance = albedo × irradiance / π) in place of the shader feeding
+    the material output, so Eevee and the viewport show the baked light.  The replaced
+    output link is recorded for remove_lightmap_nodes.  Returns 1, or 0 when no diffuse
+    BSDF feeds the output (the image node alone is added)."""
+    output = next((n for n in tree.nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+    if output is None or not output.inputs["Surface"].is_linked:
+        return 0
+    surface = output.inputs["Surface"]
+    bsdf = surface.links[0].from_node
+    if bsdf.type not in COLOUR_INPUTS:
+        return 0
+    x, y = location
+    colour = bsdf.inputs[COLOUR_INPUTS[bsdf.type]]
+    mix = tree.nodes.new("ShaderNodeMix")
+    mix.data_type = "RGBA"
+    mix.blend_type = "MULTIPLY"
+    mix.inputs["Factor"].default_value = 1.0
+    mix.location = (x + 450.0, y)
+    if colour.is_linked:
+        tree.links.new(colour.links[0].from_socket, mix.inputs[6])
+    else:
+        mix.inputs[6].default_value = colour.default_value
+    tree.links.new(tex.outputs["Color"], mix.inputs[7])
+    emission = tree.nodes.new("ShaderNodeEmission")
+    emission.location = (x + 650.0, y)
+    emission.inputs["Strength"].default_value = 1.0
+    tree.links.new(mix.outputs[2], emission.inputs["Color"])
+    link = surface.links[0]
+    replaced.append({"to_node": output.name, "to_socket": surface.identifier,
+                     "from_node": link.from_node.name, "from_socket": link.from_socket.identifier})
+    tree.links.new(emission.outputs["Emission"], surface)
+    added.extend([mix, emission])
+    return 1
 
 
 def material_users(objects):
@@ -170,9 +236,7 @@ def hook_lightmap(obj, image, uv_map, lighting, all_users, log):
                         f"'{obj.name}' got its own copy '{copy.name}' to show its lightmap")
             material = copy
         bsdf_count = add_lightmap_nodes(material, image, uv_map, lighting)
-        if lighting != "AO":
-            log.info(f"material '{material.name}': the {lighting.lower()} lightmap was added as an image node")
-        elif bsdf_count == 0:
+        if bsdf_count == 0:
             log.warning(f"material '{material.name}' has no Principled or Diffuse BSDF; the lightmap node "
                         "was added but multiplies nothing")
         changed.append(material)

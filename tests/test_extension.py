@@ -192,6 +192,7 @@ def test_full_light_bake_uses_the_scene_bounces(registered):
     sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
     scene.collection.objects.link(sun)
     scene.world = None
+    before = scene_signature()
     scene.gibake.lighting = "FULL"
     scene.cycles.diffuse_bounces = 0  # no bounce: full light equals direct light
     assert bpy.ops.gibake.bake() == {"FINISHED"}
@@ -208,3 +209,11 @@ def test_full_light_bake_uses_the_scene_bounces(registered):
     bounced = np.empty(32 * 32 * 4, np.float32)
     bpy.data.images["Floor_gibake_full"].pixels.foreach_get(bounced)
     assert bounced.reshape(-1, 4)[:, 0].mean() > direct.reshape(-1, 4)[:, 0].mean()  # light off the boxes
+    # The light map is what the surface shows: emission of base colour × lightmap.
+    tree = bpy.data.objects["Floor"].material_slots[0].material.node_tree
+    output = next(n for n in tree.nodes if n.type == "OUTPUT_MATERIAL")
+    shown = output.inputs["Surface"].links[0].from_node
+    assert shown.type == "EMISSION" and shown.parent.name == "GIBake"
+    assert bpy.ops.gibake.remove_lightmaps() == {"FINISHED"}
+    after = scene_signature()
+    assert after["materials"] == before["materials"] and after["slots"] == before["slots"]
