@@ -122,10 +122,11 @@ def add_lightmap_nodes(material, image, uv_map: str, lighting: str):
     return driven
 
 
-def _multiply_node(tree, colour, tex, location, owner, replaced):
+def _multiply_node(tree, colour, tex, location, owner, replaced=None):
     """A Multiply mix of `colour`'s current source (link or value) and the lightmap.
 
-    Records the link it takes over in `replaced`; returns the mix node.
+    With `replaced`, the mix is going to take `colour`'s place and the link it takes over
+    is recorded there; returns the mix node.
     """
     mix = tree.nodes.new("ShaderNodeMix")
     mix.data_type = "RGBA"
@@ -135,13 +136,13 @@ def _multiply_node(tree, colour, tex, location, owner, replaced):
     a_input, b_input = mix.inputs[6], mix.inputs[7]  # the RGBA A and B sockets
     if colour.is_linked:
         link = colour.links[0]
-        replaced.append({"to_node": owner.name, "to_socket": colour.identifier,
-                         "from_node": link.from_node.name, "from_socket": link.from_socket.identifier})
+        source = {"from_node": link.from_node.name, "from_socket": link.from_socket.identifier}
         tree.links.new(link.from_socket, a_input)
     else:
-        replaced.append({"to_node": owner.name, "to_socket": colour.identifier,
-                         "from_node": None, "from_socket": None})
+        source = {"from_node": None, "from_socket": None}
         a_input.default_value = colour.default_value
+    if replaced is not None:
+        replaced.append({"to_node": owner.name, "to_socket": colour.identifier, **source})
     tree.links.new(tex.outputs["Color"], b_input)
     return mix
 
@@ -160,17 +161,7 @@ def _show_light_map(tree, tex, location, added, replaced):
     if bsdf.type not in COLOUR_INPUTS:
         return 0
     x, y = location
-    colour = bsdf.inputs[COLOUR_INPUTS[bsdf.type]]
-    mix = tree.nodes.new("ShaderNodeMix")
-    mix.data_type = "RGBA"
-    mix.blend_type = "MULTIPLY"
-    mix.inputs["Factor"].default_value = 1.0
-    mix.location = (x + 450.0, y)
-    if colour.is_linked:
-        tree.links.new(colour.links[0].from_socket, mix.inputs[6])
-    else:
-        mix.inputs[6].default_value = colour.default_value
-    tree.links.new(tex.outputs["Color"], mix.inputs[7])
+    mix = _multiply_node(tree, bsdf.inputs[COLOUR_INPUTS[bsdf.type]], tex, (x + 450.0, y), bsdf)
     emission = tree.nodes.new("ShaderNodeEmission")
     emission.location = (x + 650.0, y)
     emission.inputs["Strength"].default_value = 1.0
