@@ -18,9 +18,8 @@ import math
 import numpy as np
 
 from .lights import (
-    AreaLight, EmissiveTriangles, sample_emissive_triangles, PointLight, SpotLight, SunLight, point_radiant_intensity, sample_area_light, sample_facing_disk,
-    sample_sphere_cone,
-    spot_attenuation,
+    AreaLight, EmissiveTriangles, PointLight, SpotLight, SunLight, point_radiant_intensity, sample_area_light,
+    sample_emissive_triangles, sample_facing_disk, sample_sphere_cone, spot_attenuation,
 )
 from .texel_rays import TexelRays, run_items
 
@@ -50,12 +49,9 @@ def _light_sample(light, origins, rng):
             directions = np.array(axis)
         return directions, np.full(m, UNBOUNDED), np.broadcast_to(light.strength, (m, 3))
     if isinstance(light, PointLight):
-        to_centre = np.asarray(light.position, dtype=np.float64) - origins
-        distance = np.linalg.norm(to_centre, axis=1)
-        unit = to_centre / np.maximum(distance, 1e-30)[:, None]
+        centre = np.asarray(light.position, dtype=np.float64)
         intensity = point_radiant_intensity(light.power)
         if light.radius > 0.0:
-            centre = np.asarray(light.position, dtype=np.float64)
             points, disk_normals = sample_facing_disk(centre, light.radius, origins, u1, u2)
             to_point = points - origins
             lengths = np.linalg.norm(to_point, axis=1)
@@ -65,9 +61,10 @@ def _light_sample(light, origins, rng):
             radiance = intensity / disk_area
             irradiance = radiance[None, :] * (cos_disk * disk_area / np.maximum(lengths ** 2, 1e-30))[:, None]
         else:
-            directions = unit
-            irradiance = intensity[None, :] / np.maximum(distance * distance, 1e-30)[:, None]
-            lengths = distance
+            to_centre = centre - origins
+            lengths = np.linalg.norm(to_centre, axis=1)
+            directions = to_centre / np.maximum(lengths, 1e-30)[:, None]
+            irradiance = intensity[None, :] / np.maximum(lengths * lengths, 1e-30)[:, None]
         if isinstance(light, SpotLight):
             irradiance = irradiance * spot_attenuation(light, -directions)[:, None]
         return directions, lengths, irradiance
@@ -90,6 +87,32 @@ def _light_sample(light, origins, rng):
         irradiance = light.radiance[None, :] * (cos_light * light.area / np.maximum(distance ** 2, 1e-30))[:, None]
         return directions, distance, irradiance
     raise TypeError(f"unknown light type {type(light).__name__}")
+
+
+def irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocked=None):
+    """Irradiance E from the lights, one sample of each per origin: (m, 3) float64.
+
+    origins: (m, 3) float32 offset ray origins; shading, ground: (m, 3) float64 shading
+    and geometric normals; blocked: optional (m,) bool, origins that receive nothing.
+    """
+    start = origins.astype(np.float64)
+    total = np.zeros((len(origins), 3))
+    for light in lights:
+        to_light, length, irradiance = _light_sample(light, start, rng)
+        cosine = np.einsum("mk,mk->m", to_light, shading)
+        lit = (cosine > 0.0) & (np.einsum("mk,mk->m", to_light, ground) > 0.0) & np.any(irradiance > 0.0, axis=1)
+        if blocked is not None:
+            lit &= ~blocked
+        rows = np.flatnonzero(lit)
+        if not len(rows):
+            continue
+        if light.casts_shadow:
+            shadow_length = (length[rows] * (1.0 - SHADOW_SHORTEN)).astype(np.float32)
+            visible = ~tracer.occluded(origins[rows], to_light[rows].astype(np.float32), shadow_length,
+                                       parallel=False)
+            rows = rows[visible]
+        total[rows] += irradiance[rows] * cosine[rows, None]
+    return total
 
 
 def direct_light_steps(tracer, surface, lights, world_radiance, samples: int, seed: int = 0, stream: int = 0,
@@ -117,21 +140,7 @@ def direct_light_steps(tracer, surface, lights, world_radiance, samples: int, se
             total += open_sky[:, None] * (math.pi * world)[None, :]
         shading = ray_normals.astype(np.float64)  # each footprint point's own shading normal
         ground = np.repeat(surface.geometric_normals[texels], samples, axis=0).astype(np.float64)
-        start = origins.astype(np.float64)
-        for light in lights:
-            to_light, length, irradiance = _light_sample(light, start, rng)
-            cosine = np.einsum("mk,mk->m", to_light, shading)
-            lit = (cosine > 0.0) & (np.einsum("mk,mk->m", to_light, ground) > 0.0) & ~blocked_start
-            lit &= np.any(irradiance > 0.0, axis=1)
-            if not lit.any():
-                continue
-            rows = np.flatnonzero(lit)
-            if light.casts_shadow:
-                shadow_length = (length[rows] * (1.0 - SHADOW_SHORTEN)).astype(np.float32)
-                visible = ~tracer.occluded(origins[rows], to_light[rows].astype(np.float32), shadow_length,
-                                           parallel=False)
-                rows = rows[visible]
-            total[rows] += irradiance[rows] * cosine[rows, None]
+        total += irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocked_start)
         return (total.reshape(n, samples, 3).mean(axis=1) / math.pi).astype(np.float32)
 
     for fraction, results in run_items(tracer, rays, bake_item, should_stop, STEP_RAYS):

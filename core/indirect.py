@@ -17,7 +17,7 @@ import math
 
 import numpy as np
 
-from .direct import SHADOW_SHORTEN, UNBOUNDED, _light_sample
+from .direct import UNBOUNDED, irradiance_from_lights
 from .ray_offset import offset_ray_origin
 from .sampling import orthonormal_basis, sample_cosine_hemisphere
 from .texel_rays import TexelRays, run_items
@@ -39,26 +39,6 @@ def _hit_frames(geometry, triangle, u, v, directions):
     shading /= np.maximum(np.linalg.norm(shading, axis=1, keepdims=True), 1e-30)
     facing = np.where(np.einsum("mk,mk->m", ground, directions) > 0.0, -1.0, 1.0)[:, None]
     return points.astype(np.float32), (ground * facing).astype(np.float32), shading * facing
-
-
-def _direct_at(tracer, lights, points, ground, shading, rng):
-    """E/π from the lights at hit points (one sample per light): (m, 3) float64."""
-    origins = offset_ray_origin(points, ground)
-    start = origins.astype(np.float64)
-    total = np.zeros((len(points), 3))
-    for light in lights:
-        to_light, length, irradiance = _light_sample(light, start, rng)
-        cosine = np.einsum("mk,mk->m", to_light, shading)
-        lit = (cosine > 0.0) & (np.einsum("mk,mk->m", to_light, ground) > 0.0) & np.any(irradiance > 0.0, axis=1)
-        rows = np.flatnonzero(lit)
-        if not len(rows):
-            continue
-        if light.casts_shadow:
-            visible = ~tracer.occluded(origins[rows], to_light[rows].astype(np.float32),
-                                       (length[rows] * (1.0 - SHADOW_SHORTEN)).astype(np.float32), parallel=False)
-            rows = rows[visible]
-        total[rows] += irradiance[rows] * cosine[rows, None]
-    return total / math.pi
 
 
 def indirect_light_steps(tracer, geometry, surface, lights, world_radiance, samples: int, bounces: int,
@@ -96,7 +76,9 @@ def indirect_light_steps(tracer, geometry, surface, lights, world_radiance, samp
             points, ground, shading = _hit_frames(geometry, triangle[hit], u[hit], v[hit], ray_d)
             throughput = throughput * albedo[triangle[hit]]
             if lights:
-                total[alive] += throughput * _direct_at(tracer, lights, points, ground, shading, rng)
+                origins = offset_ray_origin(points, ground)
+                light = irradiance_from_lights(tracer, lights, origins, shading, ground.astype(np.float64), rng)
+                total[alive] += throughput * light / math.pi
             # Continue with a cosine-distributed direction about the hit's shading normal.
             local = sample_cosine_hemisphere(rng.random(len(alive)), rng.random(len(alive)))
             t, b = orthonormal_basis(shading.astype(np.float32))
