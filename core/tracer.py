@@ -68,8 +68,14 @@ class Tracer:
     def _batches(self, count):
         return [slice(s, min(s + BATCH_RAYS, count)) for s in range(0, count, BATCH_RAYS)]
 
-    def _map(self, func, count):
-        self.map_in_order(func, self._batches(count))
+    def _map(self, func, count, parallel=True):
+        """func over the ray batches of `count` rays: on the pool, or (parallel=False, for
+        calls from inside a pool worker, where submitting again could deadlock) in turn."""
+        if parallel:
+            self.map_in_order(func, self._batches(count))
+        else:
+            for batch in self._batches(count):
+                func(batch)
 
     def map_in_order(self, func, items):
         """Run func over items on the pool; returns results in item order.
@@ -140,11 +146,7 @@ class Tracer:
             )
             result[batch] = ids != MISS
 
-        if parallel:
-            self._map(trace, count)
-        else:
-            for batch in self._batches(count):
-                trace(batch)
+        self._map(trace, count, parallel)
         self._count(count)
         return result
 
@@ -174,10 +176,6 @@ class Tracer:
             u[batch] = out["u"]
             v[batch] = out["v"]
 
-        if parallel:
-            self._map(trace, count)
-        else:  # from inside a pool worker: submitting to the pool again could deadlock
-            for batch in self._batches(count):
-                trace(batch)
+        self._map(trace, count, parallel)
         self._count(count)
         return triangle, tfar, u, v
