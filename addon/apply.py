@@ -33,22 +33,14 @@ def apply_bake(job, ui_settings, log):
             warning = store_unwrap(target, lightmap.corner_uvs)
             if warning:
                 log.warning(warning + "; its lightmap is written but not shown in its materials")
-                uv_name = None
             else:
                 uv_name = GIBAKE_UV_NAME
-        image = store_lightmap_image(obj.name, lightmap, _ImageSettings(ui_settings, job.settings.lighting), used_stems)
+        image = store_lightmap_image(obj.name, lightmap, job.settings.lighting, ui_settings, used_stems)
         image[IMAGE_MARK] = True
         images[obj.name] = image
         if uv_name is not None:
             hook_lightmap(obj, image, uv_name, job.settings.lighting.upper(), users, log)
     return images
-
-
-class _ImageSettings:
-    def __init__(self, ui_settings, lighting):
-        self.lighting = lighting
-        self.image_format = ui_settings.image_format
-        self.output_dir = ui_settings.output_dir
 
 
 def remove_lightmaps(objects):

@@ -20,28 +20,29 @@ def image_name(obj_name: str, lighting: str) -> str:
     return f"{obj_name}_gibake_{lighting.lower()}"
 
 
-def output_folder(settings) -> str:
+def output_folder(output_dir: str) -> str:
     """Absolute output folder, or None when the .blend is unsaved and the path is relative."""
-    path = settings.output_dir or "//gibake/"
+    path = output_dir or "//gibake/"
     if path.startswith("//") and not bpy.data.filepath:
         return None
     return bpy.path.abspath(path)
 
 
-def store_lightmap_image(obj_name, lightmap, settings, used_stems):
+def store_lightmap_image(obj_name, lightmap, lighting, ui_settings, used_stems):
     """Write one lightmap to disk (or pack it) and return its bpy image datablock.
 
     lightmap.pixels: (h, w, 4) float32, row 0 = v 0, which is also Blender's pixel order.
+    ui_settings: the scene's GIBakeSceneSettings (image_format, output_dir).
     """
-    name = image_name(obj_name, settings.lighting)
-    ext = FORMAT_EXTENSIONS[settings.image_format]
-    folder = output_folder(settings)
+    name = image_name(obj_name, lighting)
+    ext = FORMAT_EXTENSIONS[ui_settings.image_format]
+    folder = output_folder(ui_settings.output_dir)
     packed = folder is None
     if packed:
         folder = tempfile.mkdtemp(prefix="gibake-")
     os.makedirs(folder, exist_ok=True)
     path = os.path.join(folder, safe_file_stem(name, used_stems) + ext)
-    write_image(path, lightmap.pixels, half=settings.image_format == "EXR_HALF")
+    write_image(path, lightmap.pixels, half=ui_settings.image_format == "EXR_HALF")
 
     image = bpy.data.images.get(name)
     if image is not None and image.packed_file is not None:
