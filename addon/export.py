@@ -52,10 +52,9 @@ def scene_diffuse_bounces(scene) -> int:
 
 def _surface_shader(material):
     """The shader feeding the active material output, as it was before a gibake hook."""
-    from .materials import replaced_link
+    from .materials import active_output, replaced_link
 
-    output = next((n for n in material.node_tree.nodes
-                   if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+    output = active_output(material.node_tree)
     if output is None:
         return None
     surface = output.inputs["Surface"]

@@ -69,7 +69,9 @@ def export_world(scene, log):
     if not world.use_nodes or world.node_tree is None:
         radiance = np.array(world.color[:3], dtype=np.float64)
         return WorldLight(radiance) if radiance.any() else None
-    output = next((n for n in world.node_tree.nodes if n.type == "OUTPUT_WORLD" and n.is_active_output), None)
+    from .materials import active_output
+
+    output = active_output(world.node_tree, "OUTPUT_WORLD")
     if output is None or not output.inputs["Surface"].is_linked:
         return None
     background = output.inputs["Surface"].links[0].from_node

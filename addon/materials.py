@@ -27,6 +27,11 @@ SLOT_KEY = "gibake_slots"
 COLOUR_INPUTS = {"BSDF_PRINCIPLED": "Base Color", "BSDF_DIFFUSE": "Color"}
 
 
+def active_output(tree, node_type="OUTPUT_MATERIAL"):
+    """The node tree's active output node of that type (material or world), or None."""
+    return next((n for n in tree.nodes if n.type == node_type and n.is_active_output), None)
+
+
 def _frame(material):
     if material is None or not material.use_nodes or material.node_tree is None:
         return None
@@ -153,7 +158,7 @@ def _show_light_map(tree, tex, location, added, replaced):
     the material output, so Eevee and the viewport show the baked light.  The replaced
     output link is recorded for remove_lightmap_nodes.  Returns 1, or 0 when no diffuse
     BSDF feeds the output (the image node alone is added)."""
-    output = next((n for n in tree.nodes if n.type == "OUTPUT_MATERIAL" and n.is_active_output), None)
+    output = active_output(tree)
     if output is None or not output.inputs["Surface"].is_linked:
         return 0
     surface = output.inputs["Surface"]
