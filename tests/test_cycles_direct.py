@@ -83,9 +83,16 @@ def test_direct_light_matches_cycles(tmp_path, kind):
                 "--samples", str(SAMPLES), "--margin", "0",
                 "--resolution", str(RES), "--out", str(tmp_path), "--quiet"], with_scene=False)
     assert code == 0
+    assert_light_matches(reference, tmp_path)
+
+
+def assert_light_matches(reference, out_dir, mean_bound=0.01, blur_bound=0.03):
+    """gibake's images in out_dir against Cycles' `reference` {object: pixels}, over all
+    covered texels together (the issue's measure): relative mean per channel within
+    mean_bound, 5×5-blurred relative RMSE of the luminance within blur_bound."""
     ours_all, theirs_all, blurred_diff = [], [], []
     for name, theirs in reference.items():
-        ours = read_image(str(tmp_path / f"{name}.exr"))
+        ours = read_image(str(out_dir / f"{name}.exr"))
         both = (theirs[..., 3] == 1) & (ours[..., 3] == 1)
         assert both.sum() > 100, name
         assert np.all(np.isfinite(ours)) and ours[..., :3].min() >= 0.0
@@ -93,9 +100,8 @@ def test_direct_light_matches_cycles(tmp_path, kind):
         theirs_all.append(theirs[..., :3][both])
         lum_ours, lum_theirs = ours[..., :3].mean(axis=2), theirs[..., :3].mean(axis=2)
         blurred_diff.append((masked_box_blur(lum_ours, both) - masked_box_blur(lum_theirs, both))[both])
-    # Over all covered texels of the light type (the issue's measure).
     ours, theirs = np.concatenate(ours_all), np.concatenate(theirs_all)
     relative = (ours.mean(axis=0) - theirs.mean(axis=0)) / theirs.mean(axis=0)
-    assert np.all(np.abs(relative) < 0.01), relative
+    assert np.all(np.abs(relative) < mean_bound), relative
     blurred = np.concatenate(blurred_diff)
-    assert np.sqrt(np.mean(blurred ** 2)) / theirs.mean() < 0.03
+    assert np.sqrt(np.mean(blurred ** 2)) / theirs.mean() < blur_bound

@@ -10,16 +10,14 @@ texels) hold with room to spare at that count (measured: 0.1–0.4 %, ≤ 2 %).
 
 import math
 
-import numpy as np
 import pytest
 
 bpy = pytest.importorskip("bpy")
 
 from gibake.addon.cli import run  # noqa: E402
-from gibake.core.images import read_image  # noqa: E402
 
 import blend_builders  # noqa: E402
-from test_cycles_ao import masked_box_blur  # noqa: E402
+from test_cycles_direct import assert_light_matches  # noqa: E402
 
 RES = 32
 SAMPLES = 512
@@ -62,16 +60,4 @@ def test_indirect_light_matches_cycles(tmp_path, kind, passes, lighting):
                 str(SAMPLES), "--margin", "0", "--resolution", str(RES), "--out", str(tmp_path), "--quiet"],
                with_scene=False)
     assert code == 0
-    ours_all, theirs_all, blurred = [], [], []
-    for name, theirs in reference.items():
-        ours = read_image(str(tmp_path / f"{name}.exr"))
-        both = (theirs[..., 3] == 1) & (ours[..., 3] == 1)
-        assert np.all(np.isfinite(ours)) and ours[..., :3].min() >= 0.0
-        ours_all.append(ours[..., :3][both])
-        theirs_all.append(theirs[..., :3][both])
-        lum_o, lum_t = ours[..., :3].mean(axis=2), theirs[..., :3].mean(axis=2)
-        blurred.append((masked_box_blur(lum_o, both) - masked_box_blur(lum_t, both))[both])
-    ours, theirs = np.concatenate(ours_all), np.concatenate(theirs_all)
-    relative = (ours.mean(axis=0) - theirs.mean(axis=0)) / theirs.mean(axis=0)
-    assert np.all(np.abs(relative) < 0.01), relative
-    assert np.sqrt(np.mean(np.concatenate(blurred) ** 2)) / theirs.mean() < 0.03
+    assert_light_matches(reference, tmp_path)
