@@ -27,12 +27,9 @@ seconds, one line per method per scene).
 """
 
 import argparse
-import contextlib
-import ctypes
 import json
 import math
 import os
-import platform
 import shutil
 import sys
 import tempfile
@@ -42,8 +39,10 @@ from concurrent.futures import ThreadPoolExecutor
 
 import numpy as np
 
-ROOT = os.path.dirname(os.path.dirname(os.path.abspath(__file__)))
-SAMPLE_DIR = os.path.join(ROOT, "sample_blends")
+from gibake.bench import common
+from gibake.bench.common import (IDLE_FOREIGN, ROOT, SAMPLE_DIR, UNWRAP_PADDING, UV_MAP, CpuMeter, IdleWaiter,
+                                 Logger, cycles_bake, errors, geomean, open_blend, stacked, time_at_error)
+
 SCENES = ("courtyard", "room")
 SAMPLES = (16, 64, 256, 1024)
 RESOLUTION = 128
@@ -51,9 +50,6 @@ RESOLUTION = 128
 REFERENCE_SAMPLES = 2048
 REFERENCE_SEEDS = (7001, 7002)
 RUN_SEED = 0
-UV_MAP = "GIBake"
-# Padding (texels) between charts of the shared unwrap, so no texel is claimed by two charts.
-UNWRAP_PADDING = 2
 # Raw embreex test: rays pre-generated once (untimed) and cycled through until the count
 # gibake traced is reached; batches of the same size gibake's tracer uses.
 RAW_POOL_RAYS = 1 << 22
@@ -68,163 +64,27 @@ CYCLES_REPEAT_BUDGET = 12.0
 # 1024-sample Cycles run never strays more than 0.03 from the reference on these scenes
 # (the table's per-object line shows Cycles' own count at this threshold, expected 0).
 OUTLIER_ERROR = 0.05
-# Waiting for an idle machine before timed runs.
-IDLE_FOREIGN = 0.10
+# Waiting for an idle machine before timed runs (seconds in all).
 IDLE_WAIT_BUDGET = 45.0
 # Extra gibake + raw repetitions when the fastest one still saw another job on the CPU.
 MAX_EXTRA_REPEATS = 3
 TARGET_RAW_FRACTION = 0.85
 TARGET_SPEEDUP = 3.0
 
+# --------------------------------------------------------------------------- shared pieces
 
-# --------------------------------------------------------------------------- utilities
+log = Logger("ao_bench")
+wait_for_idle = IdleWaiter(IDLE_WAIT_BUDGET, log)
 
-@contextlib.contextmanager
-def quiet_stdout(enabled=True):
-    """Silence C-level stdout (Blender's 'Info: ...' and 'Read blend' lines) for a block."""
-    if not enabled:
-        yield
-        return
-    sys.stdout.flush()
-    libc = ctypes.CDLL(None)
-    saved = os.dup(1)
-    devnull = os.open(os.devnull, os.O_WRONLY)
-    os.dup2(devnull, 1)
-    try:
-        yield
-    finally:
-        libc.fflush(None)
-        sys.stdout.flush()
-        os.dup2(saved, 1)
-        os.close(saved)
-        os.close(devnull)
-
-
-class CpuMeter:
-    """Wall time of a block, and the share of the machine's CPU that *other* processes used
-    meanwhile (from /proc/stat minus this process' own CPU time).  Another job on the same
-    cores (a test run, a build) slows both bakers; the share flags such timings."""
-
-    _hz = os.sysconf("SC_CLK_TCK") if hasattr(os, "sysconf") else 100
-
-    @staticmethod
-    def _busy():
-        try:
-            with open("/proc/stat", encoding="ascii") as f:
-                fields = [int(v) for v in f.readline().split()[1:]]
-        except (OSError, ValueError):
-            return None
-        # user nice system idle iowait irq softirq steal ...
-        return (sum(fields[:3]) + sum(fields[5:8])) / CpuMeter._hz
-
-    @staticmethod
-    def _own():
-        t = os.times()
-        return t.user + t.system
-
-    def __enter__(self):
-        self._busy0, self._own0 = self._busy(), self._own()
-        self._start = time.perf_counter()
-        return self
-
-    def __exit__(self, *exc):
-        self.seconds = time.perf_counter() - self._start
-        busy1, own1 = self._busy(), self._own()
-        if self._busy0 is None or busy1 is None or self.seconds <= 0:
-            self.foreign = 0.0
-        else:
-            other = (busy1 - self._busy0) - (own1 - self._own0)
-            self.foreign = max(0.0, other / (self.seconds * (os.cpu_count() or 1)))
-        return False
-
-
-_idle_budget = [0.0]
-
-
-def wait_for_idle(max_wait=15.0):
-    """Before a timed run: wait until other processes use < IDLE_FOREIGN of the CPU (over
-    0.3 s windows), at most max_wait seconds and IDLE_WAIT_BUDGET over the whole bench."""
-    waited = 0.0
-    while _idle_budget[0] > 0.0 and waited < max_wait:
-        with CpuMeter() as meter:
-            time.sleep(0.3)
-        if meter.foreign < IDLE_FOREIGN:
-            break
-        waited += meter.seconds
-        _idle_budget[0] -= meter.seconds
-    if waited > 0.0:
-        log(f"waited {waited:.1f} s for other processes to leave the CPU"
-            + ("" if _idle_budget[0] > 0.0 else " (wait budget used up)"))
-
-
-def log(message):
-    print(f"[ao_bench {time.strftime('%H:%M:%S')}] {message}", file=sys.stderr, flush=True)
-
-
-def open_blend(path):
-    import bpy
-
-    with quiet_stdout():
-        bpy.ops.wm.open_mainfile(filepath=os.path.abspath(path), load_ui=False)
-
-
-def errors(values, reference, mask):
-    """(RMSE, relMSE) of values vs reference over mask."""
-    x = values[mask].astype(np.float64)
-    y = reference[mask].astype(np.float64)
-    d2 = (x - y) ** 2
-    return float(math.sqrt(d2.mean())), float(np.mean(d2 / (y * y + 0.01)))
-
-
-def stacked(pixels_by_name, names):
-    """Concatenate per-object (h, w, 4) images into (value (n,), alpha (n,)) arrays."""
-    value = np.concatenate([pixels_by_name[n][..., 0].reshape(-1) for n in names])
-    alpha = np.concatenate([pixels_by_name[n][..., 3].reshape(-1) for n in names])
-    return value.astype(np.float32), alpha.astype(np.float32)
-
-
-def time_at_error(times, errs, error):
-    """Time a method needs for `error`, on its piecewise-linear log–log (time, error) curve.
-
-    Returns (seconds, extrapolated: bool).  Outside the measured range the nearest end
-    segment is extended.
-    """
-    le = np.log(np.asarray(errs, dtype=np.float64))
-    lt = np.log(np.asarray(times, dtype=np.float64))
-    order = np.argsort(le)
-    le, lt = le[order], lt[order]
-    x = math.log(error)
-    if le[0] <= x <= le[-1]:
-        return float(math.exp(np.interp(x, le, lt))), False
-    i0, i1 = (0, 1) if x < le[0] else (len(le) - 2, len(le) - 1)
-    slope = (lt[i1] - lt[i0]) / (le[i1] - le[i0]) if le[i1] != le[i0] else 0.0
-    return float(math.exp(lt[i0] + slope * (x - le[i0]))), True
-
-
-# --------------------------------------------------------------------------- scene prep
 
 def prepare_scene(source, work_dir):
     """Copy the .blend and store gibake's xatlas unwrap in it as UV map 'GIBake'."""
-    import bpy
+    return common.prepare_scene(source, work_dir, RESOLUTION)
 
-    from gibake.addon import cli
-    from gibake.addon.export import resolve_targets
 
-    path = os.path.join(work_dir, os.path.basename(source))
-    shutil.copyfile(source, path)
-    open_blend(path)
-    with quiet_stdout():
-        rc = cli.run(["bake", "--resolution", str(RESOLUTION), "--samples", "1",
-                      "--margin", str(UNWRAP_PADDING), "--save", "--quiet",
-                      "--out", os.path.join(work_dir, "unwrap_out")], with_scene=False)
-    if rc != 0:
-        raise RuntimeError(f"gibake unwrap run failed on {source} (exit {rc})")
-    open_blend(path)
-    targets = resolve_targets(bpy.context)
-    missing = [o.name for o in targets if o.data.uv_layers.get(UV_MAP) is None]
-    if missing:
-        raise RuntimeError(f"UV map '{UV_MAP}' not stored on {missing} (modifiers changing topology?)")
-    return path, [o.name for o in targets]
+def setup_cycles(target_names, threads):
+    """Bake images on every target's materials (common.setup_cycles at RESOLUTION)."""
+    return common.setup_cycles(target_names, threads, RESOLUTION, prefix="aobench")
 
 
 # --------------------------------------------------------------------------- gibake
@@ -508,80 +368,6 @@ def profile_ao(geometry, surfaces, samples, distance, threads):
         "parallel_efficiency": items / (wall * threads) if wall > 0 else 0.0,
         "foreign_cpu": meter.foreign,
     }
-
-
-# --------------------------------------------------------------------------- Cycles
-
-def setup_cycles(target_names, threads):
-    """Float RGBA bake images (alpha 0) as the active node of every material of each target,
-    read through a UV Map node on 'GIBake'.  Materials are copied per object (a shared
-    material would make two objects bake into one image); objects without one get one."""
-    import bpy
-
-    scene = bpy.context.scene
-    scene.render.engine = "CYCLES"
-    cycles = scene.cycles
-    cycles.device = "CPU"
-    cycles.use_adaptive_sampling = False
-    cycles.use_denoising = False
-    scene.render.threads_mode = "FIXED"
-    scene.render.threads = threads
-    scene.render.bake.target = "IMAGE_TEXTURES"
-    scene.render.bake.margin = 0
-    images = {}
-    for name in target_names:
-        obj = bpy.data.objects[name]
-        image = bpy.data.images.new(f"aobench_{name}", RESOLUTION, RESOLUTION, alpha=True, float_buffer=True)
-        image.generated_color = (0.0, 0.0, 0.0, 0.0)
-        images[name] = image
-        if len(obj.material_slots) == 0:
-            obj.data.materials.append(None)
-        for slot in obj.material_slots:
-            material = slot.material.copy() if slot.material is not None else bpy.data.materials.new(f"aobench_{name}")
-            material.use_nodes = True
-            nodes = material.node_tree.nodes
-            tex = nodes.new("ShaderNodeTexImage")
-            tex.image = image
-            uv = nodes.new("ShaderNodeUVMap")
-            uv.uv_map = UV_MAP
-            material.node_tree.links.new(uv.outputs["UV"], tex.inputs["Vector"])
-            for node in nodes:
-                node.select = False
-            tex.select = True
-            nodes.active = tex
-            slot.link = "OBJECT"
-            slot.material = material
-    return images
-
-
-def cycles_bake(target_names, images, samples, seed, repeats=1):
-    """Cycles AO bakes of every target, `repeats` times (deterministic for a seed; the
-    fastest counts).  Returns (seconds, pixels by name, {"repeat_seconds", "foreign_cpu"})."""
-    import bpy
-
-    scene = bpy.context.scene
-    scene.cycles.samples = samples
-    scene.cycles.seed = seed
-    scene.cycles.use_animated_seed = False
-    view_layer = bpy.context.view_layer
-    for obj in view_layer.objects:
-        obj.select_set(obj.name in images)
-    view_layer.objects.active = bpy.data.objects[target_names[0]]
-    runs = []
-    for _ in range(max(1, repeats)):
-        with CpuMeter() as meter, quiet_stdout():
-            result = bpy.ops.object.bake(type="AO", margin=0, use_clear=True, uv_layer=UV_MAP,
-                                         target="IMAGE_TEXTURES")
-        if "FINISHED" not in result:
-            raise RuntimeError(f"Cycles bake returned {result}")
-        runs.append((meter.seconds, meter.foreign))
-    seconds, foreign = min(runs)
-    pixels = {}
-    for name, image in images.items():
-        buffer = np.empty(RESOLUTION * RESOLUTION * 4, dtype=np.float32)
-        image.pixels.foreach_get(buffer)
-        pixels[name] = buffer.reshape(RESOLUTION, RESOLUTION, 4)  # row 0 = v = 0, as gibake
-    return seconds, pixels, {"repeat_seconds": [r[0] for r in runs], "foreign_cpu": foreign}
 
 
 # --------------------------------------------------------------------------- one scene
@@ -894,7 +680,7 @@ def summarize(results):
                 speed[key].append(sp[f"speedup_{key}"])
     if not fractions:
         fractions = [r["raw_fraction"] for d in results["scenes"].values() for r in d["runs"] if r["method"] == "gibake"]
-    geo = lambda v: float(math.exp(np.mean(np.log(v))))  # noqa: E731
+    geo = geomean
     summary = {
         "raw_fraction_min": float(min(fractions)),
         "raw_fraction_mean": float(np.mean(fractions)),
@@ -908,21 +694,6 @@ def summarize(results):
     summary["raw_fraction_met"] = summary["raw_fraction_min"] >= TARGET_RAW_FRACTION
     summary["speedup_met"] = summary["speedup_rmse_min"] >= TARGET_SPEEDUP
     return summary
-
-
-def _source_state():
-    """The commit and whether core/ or addon/ had uncommitted changes (read-only git)."""
-    import subprocess
-
-    def git(*args):
-        try:
-            return subprocess.run(["git", "-C", ROOT, *args], capture_output=True, text=True,
-                                  timeout=20).stdout.strip()
-        except (OSError, subprocess.SubprocessError):
-            return ""
-
-    return {"commit": git("rev-parse", "HEAD"),
-            "uncommitted": git("status", "--porcelain", "--", "core", "addon").splitlines()}
 
 
 def main(argv=None):
@@ -942,7 +713,7 @@ def main(argv=None):
     args = parser.parse_args(argv)
 
     threads = args.threads or (os.cpu_count() or 1)
-    _idle_budget[0] = args.idle_wait
+    wait_for_idle.budget = args.idle_wait
     samples_list = sorted(set(args.samples))
     if len(samples_list) < 2:
         parser.error("need at least two sample counts to draw a curve")
@@ -966,14 +737,8 @@ def main(argv=None):
             "profile_samples": PROFILE_SAMPLES,
             "repeats": max(1, args.repeats),
         },
-        "gibake_source": _source_state(),
-        "machine": {
-            "cpu_count": os.cpu_count(),
-            "platform": platform.platform(),
-            "python": platform.python_version(),
-            "blender": bpy.app.version_string,
-            "numpy": np.__version__,
-        },
+        "gibake_source": common.source_state(),
+        "machine": common.machine_info(),
         "scenes": {},
     }
     try:
