@@ -18,6 +18,7 @@ import numpy as np
 from . import memory
 from .ao import ao_brute_force_steps
 from .direct import direct_light_steps
+from .gather import HitLight, LightmapLookup, final_gather_steps, lookup_image
 from .indirect import indirect_light_steps
 from .contact import contact_probe_for
 from .dilate import dilate
@@ -30,7 +31,7 @@ from .tracer import Tracer, default_thread_count
 from .unwrap import unwrap_xatlas
 
 LIGHTING_MODES = ("ao", "direct", "indirect", "full")
-METHODS = ("brute",)
+METHODS = ("brute", "path")
 STAGES = ("load", "export", "unwrap", "texels", "trace", "post", "write")
 
 
@@ -201,42 +202,26 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
         lightmap.covered_texels = texels.count
         prepared.append((lightmap, texels))
 
-    total_work = sum(t.count for _, t in prepared) or 1
-    done_work = 0
     with timer.stage("trace"):
         tracer = Tracer(geometry.vertices, geometry.triangles, settings.thread_count)
+    work = []
     try:
-        for order, (lightmap, texels) in enumerate(prepared):
+        for lightmap, texels in prepared:
             stop_check()
-            index = lightmap.instance_index
-            res = lightmap.resolution
-            start, _ = geometry.instance_triangle_ranges[index]
+            start, _ = geometry.instance_triangle_ranges[lightmap.instance_index]
             with timer.stage("texels"):
                 surface = texel_surface(texels, geometry, start)
             with timer.stage("trace"):
-                contact_probe = contact_probe_for(geometry, index)
-            message = f"tracing {lightmap.name}"
-            yield (done_work / total_work, message)
-            if settings.lighting == "ao":
-                steps = ao_brute_force_steps(
-                    tracer, surface, settings.samples, settings.ao_distance, settings.seed,
-                    stream=order, contact_probe=contact_probe, should_stop=should_stop,
-                )
-            else:
-                steps = _light_steps(settings, tracer, geometry, surface, scene_lights, order, contact_probe,
-                                     should_stop)
-            while True:
-                with timer.stage("trace"):
-                    try:
-                        fraction = next(steps)
-                    except StopIteration as finished:
-                        values = finished.value
-                        break
-                yield ((done_work + fraction * texels.count) / total_work, message)
-            with timer.stage("trace"):
-                if contact_probe is not None:
-                    result.rays += contact_probe.tracer.rays_traced
-                    contact_probe.tracer.close()
+                contact_probe = contact_probe_for(geometry, lightmap.instance_index)
+            work.append(TargetWork(lightmap, texels, surface, contact_probe))
+        if uses_final_gather(settings):
+            all_values = yield from _gathered_values(settings, tracer, geometry, work, scene_lights, timer,
+                                                     should_stop)
+        else:
+            all_values = yield from _per_object_values(settings, tracer, geometry, work, scene_lights, timer,
+                                                       should_stop)
+        for target, values in zip(work, all_values):
+            lightmap, texels, res = target.lightmap, target.texels, target.lightmap.resolution
             with timer.stage("post"):
                 image = np.zeros((res * res, 4), dtype=np.float32)
                 image[texels.texel_index, :3] = values.reshape(len(values), -1)
@@ -249,12 +234,106 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
                 if not np.all(np.isfinite(image)):
                     raise FloatingPointError(f"non-finite lightmap values for {lightmap.name}")
                 lightmap.pixels = image
-            done_work += texels.count
             result.lightmaps.append(lightmap)
-            yield (done_work / total_work, f"baked {lightmap.name}")
     finally:
+        for target in work:
+            if target.contact_probe is not None:
+                result.rays += target.contact_probe.tracer.rays_traced
+                target.contact_probe.tracer.close()
         result.rays += tracer.rays_traced
         tracer.close()
+
+
+@dataclass
+class TargetWork:
+    """One target while it is baked: its lightmap record, texels, surface and contact probe."""
+
+    lightmap: TargetLightmap
+    texels: object
+    surface: object
+    contact_probe: object
+
+
+def uses_final_gather(settings: BakeSettings) -> bool:
+    """Indirect light by final gathering over the targets' lightmaps (brute, ic), rather
+    than per object (AO, direct light, the path tracer)."""
+    return settings.lighting in ("indirect", "full") and settings.method in ("brute", "ic")
+
+
+def _drain(steps, timer, progress):
+    """Run a fraction-yielding generator under the trace timer, yielding progress(fraction)
+    messages; returns the generator's value."""
+    while True:
+        with timer.stage("trace"):
+            try:
+                fraction = next(steps)
+            except StopIteration as finished:
+                return finished.value
+        yield progress(fraction)
+
+
+def _per_object_values(settings, tracer, geometry, work, scene_lights, timer, should_stop):
+    """AO, direct light or path-traced light, object after object: list of (k, …) values."""
+    total_work = sum(t.texels.count for t in work) or 1
+    done_work, all_values = 0, []
+    for order, target in enumerate(work):
+        message = f"tracing {target.lightmap.name}"
+        yield (done_work / total_work, message)
+        if settings.lighting == "ao":
+            steps = ao_brute_force_steps(
+                tracer, target.surface, settings.samples, settings.ao_distance, settings.seed,
+                stream=order, contact_probe=target.contact_probe, should_stop=should_stop,
+            )
+        else:
+            steps = _light_steps(settings, tracer, geometry, target.surface, scene_lights, order,
+                                 target.contact_probe, should_stop)
+        count = target.texels.count
+        values = yield from _drain(steps, timer, lambda f: ((done_work + f * count) / total_work, message))
+        all_values.append(values)
+        done_work += count
+        yield (done_work / total_work, f"baked {target.lightmap.name}")
+    return all_values
+
+
+def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, should_stop):
+    """Direct light at every target, then `bounces` final-gather passes (core.gather), each
+    looking up the previous pass's lightmaps of all targets: list of (k, 3) values."""
+    world = None if scene_lights.world is None else scene_lights.world.radiance
+    passes = 1 + int(settings.bounces)
+    total_work = (sum(t.texels.count for t in work) or 1) * passes
+    done_work = 0
+
+    def run(make_steps, name, count):
+        nonlocal done_work
+        message = f"{name}"
+        values = yield from _drain(make_steps(), timer, lambda f: ((done_work + f * count) / total_work, message))
+        done_work += count
+        return values
+
+    direct = []
+    for order, target in enumerate(work):
+        direct.append((yield from run(lambda: direct_light_steps(
+            tracer, target.surface, scene_lights.lights, world, settings.samples, settings.seed, stream=order,
+            contact_probe=target.contact_probe, should_stop=should_stop),
+            f"direct light on {target.lightmap.name}", target.texels.count)))
+    lookup = LightmapLookup(geometry, [t.lightmap.instance_index for t in work],
+                            [t.lightmap.corner_uvs for t in work], [t.lightmap.resolution for t in work])
+    hit_light = HitLight(tracer, geometry, lookup, scene_lights.lights, world)
+    light = list(direct)
+    indirect = [np.zeros_like(d) for d in direct]
+    for bounce in range(1, passes):
+        with timer.stage("post"):
+            hit_light.levels.append([lookup_image(t.texels, values, t.lightmap.resolution)
+                                     for t, values in zip(work, light)])
+        indirect = []
+        for order, target in enumerate(work):
+            stream = 1 + bounce * len(work) + order
+            indirect.append((yield from run(lambda: final_gather_steps(
+                hit_light, target.surface, bounce - 1, settings.samples, settings.seed, stream=stream,
+                contact_probe=target.contact_probe, should_stop=should_stop),
+                f"bounce {bounce} on {target.lightmap.name}", target.texels.count)))
+        light = [d + i for d, i in zip(direct, indirect)]
+    return light if settings.lighting == "full" else indirect
 
 
 def _light_steps(settings, tracer, geometry, surface, scene_lights, stream, contact_probe, should_stop):

@@ -12,10 +12,16 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import BakeInputError
+from .textures import lookup_by_triangle
 
 # A triangle whose doubled area is below this fraction of its squared longest edge is a
 # sliver or a point: it has no usable normal and is neither traced nor baked.
 DEGENERATE_RELATIVE_AREA = 1e-12
+# Textured emitters are picked by their mean emission, estimated on a barycentric lattice
+# of this many steps per edge ((n+1)(n+2)/2 points: 28 for 6); a triangle reading black
+# everywhere there keeps this fraction of the average so it is still sampled.
+MEAN_EMISSION_LATTICE = 6
+MEAN_EMISSION_FLOOR = 1e-3
 
 
 @dataclass
@@ -33,6 +39,12 @@ class MeshInstance:
     triangle_emission: (t, 3) float32 emitted radiance per triangle (its material's
         Emission colour × strength), or None for a mesh that emits nothing.
     triangle_albedo: (t, 3) float32 diffuse albedo per triangle, or None (grey 0.8).
+    textures: list of core.textures.ImageTexture the triangles below refer to.
+    triangle_albedo_texture, triangle_emission_texture: (t,) int32 index into `textures`
+        of the texture that multiplies the triangle's albedo / emission, −1 for none; or
+        None (untextured).
+    corner_texture_uvs: (t, 3, 2) float32 per-corner UVs the textures are looked up at
+        (the image nodes' UV map), or None.
     """
 
     name: str
@@ -44,6 +56,10 @@ class MeshInstance:
     is_target: bool = False
     triangle_emission: np.ndarray = None
     triangle_albedo: np.ndarray = None
+    textures: list = field(default_factory=list)
+    triangle_albedo_texture: np.ndarray = None
+    triangle_emission_texture: np.ndarray = None
+    corner_texture_uvs: np.ndarray = None
 
 
 @dataclass
@@ -59,7 +75,11 @@ class SceneGeometry:
     origin_shift: (3,) float64.
     instance_triangle_ranges: list of (start, stop) into the triangle arrays.
     triangle_emission: (T, 3) float32 emitted radiance per triangle (zeros: none).
-    triangle_albedo: (T, 3) float32 diffuse albedo per triangle.
+    triangle_albedo: (T, 3) float32 diffuse albedo per triangle (a textured triangle's
+        multiplier of its texture).
+    textures: list of core.textures.ImageTexture; triangle_albedo_texture,
+        triangle_emission_texture: (T,) int32 indices into it, −1 for untextured triangles;
+        corner_texture_uvs: (T, 3, 2) float32 texture UVs per corner (zeros where unused).
     """
 
     vertices: np.ndarray
@@ -73,10 +93,63 @@ class SceneGeometry:
     kept_local_triangles: list = field(default_factory=list)
     triangle_emission: np.ndarray = None
     triangle_albedo: np.ndarray = None
+    textures: list = field(default_factory=list)
+    triangle_albedo_texture: np.ndarray = None
+    triangle_emission_texture: np.ndarray = None
+    corner_texture_uvs: np.ndarray = None
 
     @property
     def triangle_count(self) -> int:
         return len(self.triangles)
+
+    def albedo_at(self, triangle, u, v):
+        """Diffuse albedo at hit points: (m, 3) float64.
+
+        triangle: (m,) int scene triangle indices; u, v: (m,) Embree barycentrics (weights
+        of corners 1 and 2).  Textured triangles: the texture sampled bilinearly (repeat
+        wrapping) at the hit's texture UV, times the triangle's albedo.
+        """
+        return lookup_by_triangle(self.textures, self.triangle_albedo_texture, self.corner_texture_uvs,
+                                  triangle, u, v, self.triangle_albedo)
+
+    def emission_at(self, triangle, u, v):
+        """Emitted radiance at hit points: (m, 3) float64; arguments as albedo_at."""
+        return lookup_by_triangle(self.textures, self.triangle_emission_texture, self.corner_texture_uvs,
+                                  triangle, u, v, self.triangle_emission)
+
+    @property
+    def has_emission_textures(self) -> bool:
+        return self.triangle_emission_texture is not None and bool(np.any(self.triangle_emission_texture >= 0))
+
+    def mean_triangle_emission(self, triangle):
+        """(m, 3) float64 mean emitted radiance over each of the triangles (m,): exact for
+        constant emission; textured, the mean of MEAN_EMISSION_POINTS barycentric points.
+
+        Only the emitters' picking probabilities use it, so an estimate changes variance,
+        not the expectation (and MIS with cosine rays counts light on a triangle whose
+        estimate misses it).  A textured triangle whose points all read black keeps a
+        small floor so it can still be picked.
+        """
+        triangle = np.asarray(triangle)
+        if not self.has_emission_textures:
+            return self.triangle_emission[triangle].astype(np.float64)
+        w1, w2 = _lattice_barycentrics(MEAN_EMISSION_LATTICE)
+        m, k = len(triangle), len(w1)
+        values = self.emission_at(np.repeat(triangle, k), np.tile(w1, m), np.tile(w2, m)).reshape(m, k, 3)
+        mean = values.mean(axis=1)
+        textured = self.triangle_emission_texture[triangle] >= 0
+        base = self.triangle_emission[triangle].astype(np.float64)
+        floor = MEAN_EMISSION_FLOOR * np.maximum(mean[textured].mean(), 1e-12) if textured.any() else 0.0
+        dark = textured & np.all(mean <= 0.0, axis=1) & np.any(base > 0.0, axis=1)
+        mean[dark] = floor
+        return mean
+
+
+def _lattice_barycentrics(steps: int):
+    """Weights (w1, w2) of corners 1 and 2 on a regular barycentric lattice: (k,), (k,)."""
+    i, j = np.meshgrid(np.arange(steps + 1), np.arange(steps + 1), indexing="ij")
+    keep = i + j <= steps
+    return i[keep] / steps, j[keep] / steps
 
 
 def _transform_points(matrix, points):
@@ -116,6 +189,8 @@ def build_scene_geometry(instances) -> SceneGeometry:
     """
     world_vertex_blocks, tri_blocks, normal_blocks, gnormal_blocks, owner_blocks = [], [], [], [], []
     emission_blocks, albedo_blocks = [], []
+    albedo_texture_blocks, emission_texture_blocks, texture_uv_blocks = [], [], []
+    textures, texture_number = [], {}
     kept_local = []
     world_points_all = []
     for inst in instances:
@@ -165,6 +240,19 @@ def build_scene_geometry(instances) -> SceneGeometry:
         emission = inst.triangle_emission
         emission_blocks.append(np.zeros((len(kept), 3), np.float32) if emission is None
                                else np.asarray(emission, dtype=np.float32).reshape(-1, 3)[kept])
+        local_to_scene = []
+        for texture in inst.textures:
+            if id(texture) not in texture_number:
+                texture_number[id(texture)] = len(textures)
+                textures.append(texture)
+            local_to_scene.append(texture_number[id(texture)])
+        local_to_scene = np.array(local_to_scene + [-1], dtype=np.int32)  # index −1 stays −1
+        for blocks, which in ((albedo_texture_blocks, inst.triangle_albedo_texture),
+                              (emission_texture_blocks, inst.triangle_emission_texture)):
+            blocks.append(np.full(len(kept), -1, np.int32) if which is None
+                          else local_to_scene[np.asarray(which, dtype=np.int64).reshape(-1)[kept]])
+        texture_uv_blocks.append(np.zeros((len(kept), 3, 2), np.float32) if inst.corner_texture_uvs is None
+                                 else np.asarray(inst.corner_texture_uvs, dtype=np.float32).reshape(-1, 3, 2)[kept])
         ranges.append((triangle_base, triangle_base + len(kept)))
         vertex_base += len(world)
         triangle_base += len(kept)
@@ -184,4 +272,8 @@ def build_scene_geometry(instances) -> SceneGeometry:
         kept_local_triangles=kept_local,
         triangle_emission=cat(emission_blocks, (0, 3), np.float32),
         triangle_albedo=cat(albedo_blocks, (0, 3), np.float32),
+        textures=textures,
+        triangle_albedo_texture=cat(albedo_texture_blocks, (0,), np.int32),
+        triangle_emission_texture=cat(emission_texture_blocks, (0,), np.int32),
+        corner_texture_uvs=cat(texture_uv_blocks, (0, 3, 2), np.float32),
     )

@@ -1,0 +1,214 @@
+"""Final gathering: indirect light from the previous bounce's lightmaps, one bounce per pass.
+
+With direct light D (E_direct/π, core.direct) baked at every target texel, the light after
+k bounces is B_k = D + I_k, where the indirect part is the cosine-weighted mean over the
+hemisphere of the light leaving the surfaces seen:
+
+    I_k(x) = E_ω[ ρ(h) · B_{k−1}(h) ],   h = the first hit along ω,   B_0 = D.
+
+So N bounces cost N gathers of closest-hit rays (each texel's rays looked up in the
+lightmaps of the pass before), not paths whose cost grows with N.  Rays that escape add
+nothing (the world is direct light, in D), nor do emitters hit (next-event estimation
+counted them in D).  Hits on objects that are not baked have no lightmap: there B is
+evaluated on the spot, by next-event estimation plus one continuing cosine ray whose hit
+is evaluated the same way one level down (a path, but only across non-target surfaces).
+
+The bias of the lookup: B at a hit is the bilinear interpolation of texel means (each
+averaged over its footprint, as Cycles bakes), dilated LOOKUP_MARGIN texels past chart
+borders, instead of B at the exact point.  Where B varies within a texel (a shadow edge,
+a contact line) the gathered value is blurred by about a texel of the hit surface;
+tests/test_final_gather.py measures it against the path-traced reference (core.indirect).
+"""
+
+import math
+
+import numpy as np
+
+from .dilate import dilate
+from .direct import UNBOUNDED, irradiance_from_lights
+from .indirect import _hit_frames
+from .ray_offset import offset_ray_origin
+from .sampling import orthonormal_basis, sample_cosine_hemisphere
+from .texel_rays import TexelRays, run_items
+
+STEP_RAYS = 1_000_000
+# Texels of dilation past chart borders in the lookup images: a bilinear tap at a chart's
+# edge reads one texel outside it, and xatlas packs charts `margin` texels apart.
+LOOKUP_MARGIN = 2
+# Hits nearer than this many of the hit surface's texels are evaluated on the spot instead
+# of looked up: the lookup blurs B over about a texel, which a receiver that close sees
+# as a wide smear (the underside of a ball over its own shadow).
+# Measured on a ball resting on a floor at 32² (blurred relative RMSE vs Cycles, path
+# tracer 1.2 %): 0 → 8 %, 2 → 1.8 %, 4 → 1.25 %, 8 → 1.3 % with the floor noisier.
+NEAR_HIT_TEXELS = 4.0
+
+
+class LightmapLookup:
+    """Where each scene triangle lands in a target's lightmap.
+
+    triangle_target: (T,) int32 target number (order of `targets`) or −1 for triangles of
+    objects that are not baked; triangle_uvs: (T, 3, 2) float32 bake-UV corners;
+    resolutions: texels per side per target.
+    """
+
+    def __init__(self, geometry, target_indices, corner_uvs, resolutions):
+        """corner_uvs: per target, (t, 3, 2) float32 UVs of the instance's local triangles."""
+        count = geometry.triangle_count
+        self.triangle_target = np.full(count, -1, dtype=np.int32)
+        self.triangle_uvs = np.zeros((count, 3, 2), dtype=np.float32)
+        self.resolutions = [int(r) for r in resolutions]
+        # World size of a texel per triangle (∞ where a triangle has no UV area, so hits
+        # there are always evaluated, never looked up).
+        self.texel_size = np.full(count, np.inf, dtype=np.float32)
+        for number, (index, uvs) in enumerate(zip(target_indices, corner_uvs)):
+            start, stop = geometry.instance_triangle_ranges[index]
+            self.triangle_target[start:stop] = number
+            self.triangle_uvs[start:stop] = np.asarray(uvs, dtype=np.float32)[geometry.kept_local_triangles[index]]
+            self.texel_size[start:stop] = _texel_world_size(geometry, start, stop, self.triangle_uvs[start:stop],
+                                                            self.resolutions[number])
+
+    def hit_uvs(self, triangle, u, v):
+        """Bake UVs at hits: (m, 2) float64 (Embree's u, v weight corners 1 and 2)."""
+        corners = self.triangle_uvs[triangle].astype(np.float64)
+        return corners[:, 0] * (1.0 - u - v)[:, None] + corners[:, 1] * u[:, None] + corners[:, 2] * v[:, None]
+
+    def lookup(self, images, triangle, u, v):
+        """Bilinear lightmap values at hits on targets: (m, 3) float64.
+
+        images: per target, (res, res, 3) float32 (row 0 = v 0), dilated past coverage.
+        triangle: (m,) scene triangles, all on targets.
+        """
+        values = np.zeros((len(triangle), 3))
+        target = self.triangle_target[triangle]
+        uv = self.hit_uvs(triangle, u, v)
+        for number in np.unique(target):
+            rows = np.flatnonzero(target == number)
+            values[rows] = bilinear(images[number], uv[rows])
+        return values
+
+
+def _texel_world_size(geometry, start, stop, triangle_uvs, resolution):
+    """(t,) float32 edge length of a texel on each triangle, from its world and UV areas."""
+    corners = geometry.vertices[geometry.triangles[start:stop]].astype(np.float64)
+    world_area = 0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]), axis=1)
+    uv = triangle_uvs.astype(np.float64) * resolution
+    e1, e2 = uv[:, 1] - uv[:, 0], uv[:, 2] - uv[:, 0]
+    texel_area = 0.5 * np.abs(e1[:, 0] * e2[:, 1] - e1[:, 1] * e2[:, 0])
+    with np.errstate(divide="ignore"):
+        return np.sqrt(np.where(texel_area > 1e-12, world_area / np.maximum(texel_area, 1e-300), np.inf)).astype(np.float32)
+
+
+def bilinear(image, uv):
+    """Bilinear sample of (h, w, c) float32 `image` at (m, 2) UVs (texel centres at
+    (i + ½)/w); clamped at the borders.  Returns (m, c) float64."""
+    height, width = image.shape[:2]
+    x = np.clip(uv[:, 0] * width - 0.5, 0.0, width - 1.0)
+    y = np.clip(uv[:, 1] * height - 0.5, 0.0, height - 1.0)
+    x0 = np.minimum(x.astype(np.int64), width - 1)
+    y0 = np.minimum(y.astype(np.int64), height - 1)
+    x1, y1 = np.minimum(x0 + 1, width - 1), np.minimum(y0 + 1, height - 1)
+    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
+    top = image[y0, x0] * (1.0 - fx) + image[y0, x1] * fx
+    bottom = image[y1, x0] * (1.0 - fx) + image[y1, x1] * fx
+    return top * (1.0 - fy) + bottom * fy
+
+
+def lookup_image(texels, values, resolution: int):
+    """A target's per-texel values as a lookup image: (res, res, 3) float32, dilated.
+
+    texels: core.texels.TexelSet; values: (k, 3) float32.
+    """
+    image = np.zeros((resolution * resolution, 3), dtype=np.float32)
+    image[texels.texel_index] = values
+    image, _ = dilate(image.reshape(resolution, resolution, 3), texels.coverage_mask(), LOOKUP_MARGIN)
+    return image
+
+
+class HitLight:
+    """ρ · B_level at ray hits: the radiance (as E/π) leaving the surfaces rays find.
+
+    levels: list of per-target lookup images, levels[j] holding B_j (j = 0: direct).
+    lights, world_radiance: as core.direct; used only at hits on non-target objects.
+    """
+
+    def __init__(self, tracer, geometry, lookup: LightmapLookup, lights, world_radiance):
+        self.tracer = tracer
+        self.geometry = geometry
+        self.lookup = lookup
+        self.lights = lights
+        self.world = None if world_radiance is None else np.asarray(world_radiance, dtype=np.float64)
+        self.levels = []
+
+    def outgoing(self, triangle, u, v, directions, level: int, rng, distance=None):
+        """(m, 3) float64 ρ(h) · B_level(h) at hits (triangle (m,) ≥ 0, u, v (m,),
+        arriving directions (m, 3) float32, hit distances (m,) or None)."""
+        values = np.zeros((len(triangle), 3))
+        on_target = self.lookup.triangle_target[triangle] >= 0
+        if distance is not None:
+            on_target &= distance >= NEAR_HIT_TEXELS * self.lookup.texel_size[triangle]
+        rows = np.flatnonzero(on_target)
+        if len(rows):
+            values[rows] = self.lookup.lookup(self.levels[level], triangle[rows], u[rows], v[rows])
+        rows = np.flatnonzero(~on_target)
+        if len(rows):
+            values[rows] = self._evaluated(triangle[rows], u[rows], v[rows], directions[rows], level, rng)
+        return values * self.geometry.albedo_at(triangle, u, v)
+
+    def _evaluated(self, triangle, u, v, directions, level, rng):
+        """B_level at hits on objects without a lightmap: direct light by next-event
+        estimation, plus one cosine ray that finds the world (direct) or a surface whose
+        light, one level down, is indirect."""
+        points, ground, shading = _hit_frames(self.geometry, triangle, u, v, directions)
+        origins = offset_ray_origin(points, ground)
+        light = np.zeros((len(triangle), 3))
+        if self.lights:
+            light += irradiance_from_lights(self.tracer, self.lights, origins, shading,
+                                            ground.astype(np.float64), rng) / math.pi
+        has_world = self.world is not None and bool(self.world.any())
+        if not has_world and level < 1:
+            return light  # nothing further: no sky to find, no bounce left
+        local = sample_cosine_hemisphere(rng.random(len(triangle)), rng.random(len(triangle)))
+        t, b = orthonormal_basis(shading.astype(np.float32))
+        ray_d = (local[:, 0:1] * t + local[:, 1:2] * b + local[:, 2:3] * shading).astype(np.float32)
+        above = np.einsum("mk,mk->m", ray_d, ground) > 0.0
+        hit_triangle, hit_t, hu, hv = self.tracer.intersect(origins, ray_d, UNBOUNDED, parallel=False)
+        escaped = above & (hit_triangle < 0)
+        if has_world:
+            light[escaped] += self.world
+        if level >= 1:
+            rows = np.flatnonzero(above & (hit_triangle >= 0))
+            if len(rows):
+                light[rows] += self.outgoing(hit_triangle[rows], hu[rows], hv[rows], ray_d[rows], level - 1, rng,
+                                             hit_t[rows])
+        return light
+
+
+def final_gather_steps(hit_light: HitLight, surface, level: int, samples: int, seed: int = 0, stream: int = 0,
+                       contact_probe=None, should_stop=None):
+    """One gather pass over a target's texels, as steps; returns (k, 3) float32 I_{level+1}.
+
+    Each footprint ray (core.texel_rays) takes ρ · B_level at its first hit.
+    """
+    count = len(surface.positions)
+    values = np.zeros((count, 3), dtype=np.float32)
+    if count == 0:
+        return values
+    tracer = hit_light.tracer
+    rays = TexelRays(surface, samples, seed, stream, contact_probe)
+
+    def bake_item(index):
+        texels, origins, directions, lengths, rng = rays.item_rays(index, UNBOUNDED)
+        n = texels.stop - texels.start
+        total = np.zeros((n * samples, 3))
+        alive = np.flatnonzero(lengths > 0.0)  # rays below the surface or from contact carry nothing
+        triangle, distance, u, v = tracer.intersect(origins[alive], directions[alive], UNBOUNDED, parallel=False)
+        hit = triangle >= 0
+        rows = alive[hit]
+        total[rows] = hit_light.outgoing(triangle[hit], u[hit], v[hit], directions[rows], level, rng, distance[hit])
+        return total.reshape(n, samples, 3).mean(axis=1).astype(np.float32)
+
+    for fraction, results in run_items(tracer, rays, bake_item, should_stop, STEP_RAYS):
+        for texels, value in results:
+            values[texels] = value
+        yield fraction
+    return values
