@@ -1,0 +1,167 @@
+"""A uniform grid over the irradiance cache records: the fast lookup for the same queries
+as core.irradiance_octree (which stays the tested reference).
+
+Each record's sphere (p_i, R_w,i/κ) is stored in every grid cell it overlaps; a query
+binary-searches the one cell holding p among the occupied cells (sorted 64-bit keys) and
+tests that cell's records only.  A cell's list is in ascending record index, so S(p) is
+summed in the same order as the octree and the brute-force lookup: identical results,
+without the octree's root → leaf walk or its per-query sort.
+
+The cell edge is GRID_CELL_FACTOR × the median sphere radius: larger cells test more
+records per query, smaller ones store each record in more cells.  Irradiance cache radii
+span [R_min, R_max] = a factor of 10 by default; the largest spheres then sit in ~10³
+cells, which MAX_CELLS_PER_RECORD caps by growing the cell.
+"""
+
+import math
+import time
+
+import numpy as np
+from numba import njit, prange
+
+from .irradiance_records import IrradianceRecords
+from .irradiance_weights import accumulate, empty_results, influence_radii, prepare_queries, record_weight
+
+# Measured in bench/ic_lookup_bench.py (fastest of 0.5–4 on 2k–50k records).
+GRID_CELL_FACTOR = 1.0
+# Mean cells per record allowed before the cell grows (memory: 4 bytes per entry).
+MAX_CELLS_PER_RECORD = 64
+QUERY_CHUNK = 256
+
+
+@njit(cache=True)
+def _cell_pairs(positions, radii, origin, cell, dims, count_only, out_keys, out_records):
+    pairs = 0
+    for i in range(positions.shape[0]):
+        cx, cy, cz = positions[i, 0], positions[i, 1], positions[i, 2]
+        radius = radii[i]
+        x0 = max(0, int(math.floor((cx - radius - origin[0]) / cell)))
+        y0 = max(0, int(math.floor((cy - radius - origin[1]) / cell)))
+        z0 = max(0, int(math.floor((cz - radius - origin[2]) / cell)))
+        x1 = min(dims[0] - 1, int(math.floor((cx + radius - origin[0]) / cell)))
+        y1 = min(dims[1] - 1, int(math.floor((cy + radius - origin[1]) / cell)))
+        z1 = min(dims[2] - 1, int(math.floor((cz + radius - origin[2]) / cell)))
+        for ix in range(x0, x1 + 1):
+            bx = origin[0] + ix * cell
+            dx = max(bx - cx, 0.0, cx - bx - cell)
+            for iy in range(y0, y1 + 1):
+                by = origin[1] + iy * cell
+                dy = max(by - cy, 0.0, cy - by - cell)
+                for iz in range(z0, z1 + 1):
+                    bz = origin[2] + iz * cell
+                    dz = max(bz - cz, 0.0, cz - bz - cell)
+                    if dx * dx + dy * dy + dz * dz <= radius * radius:
+                        if not count_only:
+                            out_keys[pairs] = (ix * dims[1] + iy) * dims[2] + iz
+                            out_records[pairs] = i
+                        pairs += 1
+    return pairs
+
+
+@njit(parallel=True, cache=True)
+def _query(cell_keys, starts, cell_records, origin, cell, dims, points, query_normals, epsilons, kappa,
+           use_gradients, positions, normals, irradiance, rotational, translational, weight_radii,
+           out_irradiance, out_weight_sums, out_counts):
+    q_count = points.shape[0]
+    chunks = (q_count + QUERY_CHUNK - 1) // QUERY_CHUNK
+    most = 1
+    for c in range(cell_keys.shape[0]):
+        most = max(most, starts[c + 1] - starts[c])
+    for chunk in prange(chunks):
+        ids = np.empty(most, np.int64)
+        weights = np.empty(most, np.float64)
+        scratch = np.empty(3, np.float64)
+        for q in range(chunk * QUERY_CHUNK, min(q_count, (chunk + 1) * QUERY_CHUNK)):
+            px, py, pz = points[q, 0], points[q, 1], points[q, 2]
+            nx, ny, nz = query_normals[q, 0], query_normals[q, 1], query_normals[q, 2]
+            count = 0
+            fx = math.floor((px - origin[0]) / cell)
+            fy = math.floor((py - origin[1]) / cell)
+            fz = math.floor((pz - origin[2]) / cell)
+            if 0 <= fx < dims[0] and 0 <= fy < dims[1] and 0 <= fz < dims[2]:
+                key = (int(fx) * dims[1] + int(fy)) * dims[2] + int(fz)
+                slot = np.searchsorted(cell_keys, key)
+                if slot < cell_keys.shape[0] and cell_keys[slot] == key:
+                    for s in range(starts[slot], starts[slot + 1]):
+                        i = cell_records[s]
+                        w = record_weight(i, px, py, pz, nx, ny, nz, epsilons[q], kappa, positions, normals,
+                                          weight_radii)
+                        if w > 0.0:
+                            ids[count] = i
+                            weights[count] = w
+                            count += 1
+            accumulate(q, ids, weights, count, px, py, pz, nx, ny, nz, use_gradients, positions, normals,
+                       irradiance, rotational, translational, scratch, out_irradiance, out_weight_sums,
+                       out_counts)
+
+
+class IrradianceGrid:
+    """Records in a uniform grid; the same interface and results as IrradianceOctree.
+
+    records: core.irradiance_records.IrradianceRecords; kappa > 0; cell_size: the cell
+    edge in scene units (default GRID_CELL_FACTOR × the median sphere radius).
+    """
+
+    def __init__(self, records: IrradianceRecords, kappa: float, cell_size: float = None):
+        self.kappa = float(kappa)
+        self.records = records
+        self.requested_cell_size = cell_size
+        self._build()
+
+    def _build(self):
+        start = time.perf_counter()
+        r = self.records
+        radii = influence_radii(r.weight_radii, self.kappa).astype(np.float64)
+        positions = r.positions.astype(np.float64)
+        if len(r) == 0:
+            radii = np.ones(1)
+            positions = np.zeros((1, 3))
+        lo = (positions - radii[:, None]).min(axis=0)
+        hi = (positions + radii[:, None]).max(axis=0)
+        cell = self.requested_cell_size or GRID_CELL_FACTOR * float(np.median(radii))
+        cell = max(cell, float((hi - lo).max()) * 2.0 ** -20, 1e-30)
+        none = np.zeros(0, np.int64)
+        while True:
+            dims = np.maximum(1, np.ceil((hi - lo) / cell).astype(np.int64) + 1)
+            pairs = _cell_pairs(positions, radii, lo, cell, dims, True, none, none)
+            if pairs <= MAX_CELLS_PER_RECORD * max(1, len(r)) or self.requested_cell_size:
+                break
+            cell *= 1.5
+        keys = np.empty(pairs, np.int64)
+        owners = np.empty(pairs, np.int64)
+        if len(r):
+            _cell_pairs(positions, radii, lo, cell, dims, False, keys, owners)
+        else:
+            keys, owners = keys[:0], owners[:0]
+        # Stable: within a cell, records stay in ascending index.
+        order = np.argsort(keys, kind="stable")
+        keys = keys[order]
+        self.cell_keys, first = np.unique(keys, return_index=True)
+        self.starts = np.append(first, len(keys)).astype(np.int64)
+        self.cell_records = owners[order].astype(np.int32)
+        self.origin, self.cell_size, self.dims = lo, cell, dims
+        self.build_seconds = time.perf_counter() - start
+
+    def __len__(self):
+        return len(self.records)
+
+    @property
+    def entries(self):
+        """Stored (cell, record) pairs."""
+        return len(self.cell_records)
+
+    def insert(self, records: IrradianceRecords):
+        """Append a batch of records (their indices follow the existing ones); rebuilds."""
+        self.records = self.records.concatenate(records)
+        self._build()
+
+    def query(self, points, query_normals, epsilons, use_gradients=True):
+        """As IrradianceOctree.query: (irradiance (q, 3) float32, weight_sums (q,) float32,
+        counts (q,) int32)."""
+        points, query_normals, epsilons = prepare_queries(points, query_normals, epsilons)
+        out = empty_results(len(points))
+        r = self.records
+        _query(self.cell_keys, self.starts, self.cell_records, self.origin, self.cell_size, self.dims, points,
+               query_normals, epsilons, self.kappa, bool(use_gradients), r.positions, r.normals, r.irradiance,
+               r.rotational_gradients, r.translational_gradients, r.weight_radii, *out)
+        return out

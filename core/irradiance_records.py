@@ -1,0 +1,346 @@
+"""Irradiance cache records from the strata of one hemisphere gather (REFERENCE.md §1).
+
+A record is computed from an M×N stratified cosine-weighted gather at its position: the
+radiance L_jk and hit distance d_jk of each stratum (θ ring j, φ sector k) give
+
+- the irradiance E = π/(MN) Σ L_jk (before albedo, so textures interpolate smoothly);
+- the rotational gradient ∇r E (Ward & Heckbert 1992) and the translational gradient ∇t E
+  in Křivánek et al.'s 2005 form, both (axis, channel) matrices;
+- the validity radius from the hit distances (harmonic mean, minimum, or mean), clamped to
+  [R_min, R_max]; with a guard on ∇t for records whose radius was raised to R_min (near
+  contact, where 1/d blows the gradient up), and neighbour clamping over a record set.
+
+Everything runs on arrays of r records at once.  Local frames are (tangent, bitangent,
+normal) with z = normal; a frame array (r, 3, 3) holds those axes as rows, so that
+world = local @ frame (as core.sampling.randomly_rotated_frames builds them).
+Shapes: r records, M θ rings, N φ sectors, 3 RGB channels.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+# Rays closer than this to the tangent plane are left out of the minimum-distance radius
+# (Mitsuba, Lightmass): grazing rays hit neighbouring geometry at tiny distances without
+# the irradiance changing there, and would collapse every record near a wall to R_min.
+MIN_RADIUS_ELEVATION_DEGREES = 10.0
+
+RADIUS_METHODS = ("harmonic", "minimum", "mean")
+GRADIENT_GUARDS = ("none", "radiance", "mitsuba")
+
+# Ward & Heckbert: N ≈ πM makes the strata roughly square in solid angle at mid-latitudes,
+# so the θ and φ terms of the translational gradient are estimated from boundaries of
+# similar length; 3 is the nearest integer ratio (Mitsuba's M = 14 gives 14 × 42 = 588).
+SECTORS_PER_RING = 3
+
+
+def strata_shape(rays_per_record: int):
+    """M (θ rings) × N (φ sectors) for a requested ray count per record.
+
+    N ≈ SECTORS_PER_RING · M, M·N ≤ rays_per_record and within M − 1 of it (the last
+    rays_per_record − M·N rays are not traced: the gradients need a full grid).
+    Returns (M, N) ints, M ≥ 1, N ≥ 1.
+    """
+    rays = max(1, int(rays_per_record))
+    m = max(1, int(math.sqrt(rays / SECTORS_PER_RING)))
+    n = max(1, rays // m)
+    return m, n
+
+
+def record_strata_directions(count: int, m: int, n: int, rng):
+    """Stratified cosine-weighted local directions (z = normal), one per stratum.
+
+    θ_jk = arccos sqrt(1 − (j + ξ1)/M), φ_jk = 2π (k + ξ2)/N with fresh ξ per record and
+    stratum; pdf cos θ / π.  Returns (count, M, N, 3) float32 unit vectors.
+    """
+    xi = rng.random((count, m, n, 2), dtype=np.float32)
+    u1 = (np.arange(m, dtype=np.float32)[None, :, None] + xi[..., 0]) / np.float32(m)
+    u2 = (np.arange(n, dtype=np.float32)[None, None, :] + xi[..., 1]) / np.float32(n)
+    cos_theta = np.sqrt(np.maximum(np.float32(0.0), np.float32(1.0) - u1))
+    sin_theta = np.sqrt(np.minimum(np.float32(1.0), u1))
+    phi = np.float32(2.0 * math.pi) * u2
+    return np.stack(
+        [sin_theta * np.cos(phi), sin_theta * np.sin(phi), cos_theta], axis=-1
+    ).astype(np.float32)
+
+
+def strata_to_world(local_directions, frames):
+    """local_directions: (r, M, N, 3) float32; frames: (r, 3, 3) float32, rows tangent,
+    bitangent, normal.  Returns (r, M, N, 3) float32 world directions."""
+    return np.einsum("rmnl,rla->rmna", local_directions, frames).astype(np.float32)
+
+
+def record_irradiance(radiance):
+    """E = π/(MN) Σ_jk L_jk.  radiance: (r, M, N, 3) float.  Returns (r, 3) float32."""
+    r, m, n = radiance.shape[:3]
+    total = radiance.reshape(r, m * n, -1).sum(axis=1, dtype=np.float64)
+    return (total * (math.pi / (m * n))).astype(np.float32)
+
+
+def rotational_gradient_local(local_directions, radiance):
+    """∇r E = π/(MN) Σ_jk (−tan θ_jk) L_jk v_jk (Ward & Heckbert), v = u turned by −π/2.
+
+    Written with each stratum's own direction ω: tan θ · (u turned by +π/2) = (z × ω)/cos θ,
+    the Monte Carlo estimate of ∫ L(ω) (n × ω) dω, the derivative of E under a rotation of
+    the normal (as Radiance's ambcomp.c does, with the sample's direction, not the stratum
+    centre).  local_directions: (r, M, N, 3); radiance: (r, M, N, 3).
+    Returns (r, 3, 3) float32 (local axis, channel); the normal row is 0.
+    """
+    r, m, n = radiance.shape[:3]
+    d = local_directions.astype(np.float64)
+    # cos θ > 0 for every stratum except at ξ1 → 1 in the last ring; the floor only stops a
+    # division by zero there.
+    inv_cos = 1.0 / np.maximum(d[..., 2], 1e-9)
+    axis = np.stack([-d[..., 1] * inv_cos, d[..., 0] * inv_cos], axis=-1)  # (r, M, N, 2)
+    g = np.einsum("rmna,rmnc->rac", axis, radiance.astype(np.float64))
+    out = np.zeros((r, 3, radiance.shape[-1]), np.float32)
+    out[:, :2] = g * (math.pi / (m * n))
+    return out
+
+
+def translational_gradient_local(radiance, hit_distances):
+    """Křivánek et al. 2005's translational gradient from the strata (REFERENCE.md §1).
+
+    ∇t E = Σ_k [ Σ_{j≥1} u_k · 2π/N · cos²θ_j− sin θ_j− / min(d_jk, d_j−1,k) · (L_jk − L_j−1,k)
+           + Σ_j v_k− · cos θ_j (cos θ_j− − cos θ_j+) / (sin θ_j · min(d_jk, d_j,k−1)) · (L_jk − L_j,k−1) ]
+    with sin²θ_j− = j/M, sin²θ_j = (j + ½)/M, cos θ_j+ = sqrt(1 − (j + 1)/M); u_k the
+    direction of the sector centre 2π(k + ½)/N, v_k− that of the sector boundary 2πk/N + π/2
+    (sector k − 1 wraps to N − 1).  A miss (d = inf) on both sides of a boundary adds 0.
+    radiance: (r, M, N, 3); hit_distances: (r, M, N) float, inf for misses.
+    Returns (r, 3, 3) float32 (local axis, channel); the normal row is 0.
+    """
+    r, m, n = radiance.shape[:3]
+    L = radiance.astype(np.float64)
+    d = hit_distances.astype(np.float64)
+    j = np.arange(m, dtype=np.float64)
+    k = np.arange(n, dtype=np.float64)
+    out = np.zeros((r, 3, L.shape[-1]), np.float64)
+    if m > 1:
+        # Ring boundaries θ_j− between ring j − 1 and ring j, j ≥ 1.
+        jb = j[1:]
+        ring_coefficient = (2.0 * math.pi / n) * (1.0 - jb / m) * np.sqrt(jb / m)  # (M−1,)
+        closest = np.minimum(d[:, 1:], d[:, :-1])  # (r, M−1, N)
+        with np.errstate(divide="ignore"):
+            inv = 1.0 / closest
+        step = (L[:, 1:] - L[:, :-1]) * (ring_coefficient[None, :, None] * inv)[..., None]
+        per_sector = step.sum(axis=1)  # (r, N, 3)
+        phi_centre = 2.0 * math.pi * (k + 0.5) / n
+        u = np.stack([np.cos(phi_centre), np.sin(phi_centre)], axis=-1)  # (N, 2)
+        out[:, :2] += np.einsum("ka,rkc->rac", u, per_sector)
+    if n > 1:
+        sin_mid = np.sqrt((j + 0.5) / m)
+        cos_mid = np.sqrt(1.0 - (j + 0.5) / m)
+        cos_lo = np.sqrt(1.0 - j / m)
+        cos_hi = np.sqrt(np.maximum(0.0, 1.0 - (j + 1.0) / m))
+        sector_coefficient = cos_mid * (cos_lo - cos_hi) / sin_mid  # (M,)
+        closest = np.minimum(d, np.roll(d, 1, axis=2))  # (r, M, N): sector k and k − 1
+        with np.errstate(divide="ignore"):
+            inv = 1.0 / closest
+        step = (L - np.roll(L, 1, axis=2)) * (sector_coefficient[None, :, None] * inv)[..., None]
+        per_boundary = step.sum(axis=1)  # (r, N, 3)
+        phi_boundary = 2.0 * math.pi * k / n + 0.5 * math.pi
+        v = np.stack([np.cos(phi_boundary), np.sin(phi_boundary)], axis=-1)
+        out[:, :2] += np.einsum("ka,rkc->rac", v, per_boundary)
+    return out.astype(np.float32)
+
+
+def gradients_to_world(local_gradients, frames):
+    """local_gradients: (r, 3, C) (local axis, channel); frames: (r, 3, 3) rows tangent,
+    bitangent, normal.  Returns (r, 3, C) float32 (world axis, channel)."""
+    return np.einsum("rlc,rla->rac", local_gradients, frames).astype(np.float32)
+
+
+def record_validity_radii(local_directions, hit_distances, method="harmonic"):
+    """Raw validity radius per record from its hit distances (misses: d = inf).
+
+    method "harmonic": (hits) / Σ_hits 1/d (Radiance, misses excluded); "minimum": the
+    smallest hit distance over rays more than MIN_RADIUS_ELEVATION_DEGREES above the
+    tangent plane (Mitsuba, Lightmass); "mean": the mean hit distance (the seed).
+    A record with no counted hit gets inf (clamp_validity_radii turns it into R_max).
+    local_directions: (r, M, N, 3) (only z is used, by "minimum"); hit_distances: (r, M, N).
+    Returns (r,) float32.
+    """
+    if method not in RADIUS_METHODS:
+        raise ValueError(f"unknown radius method {method!r}; expected one of {RADIUS_METHODS}")
+    r = hit_distances.shape[0]
+    d = hit_distances.reshape(r, -1).astype(np.float64)
+    hit = np.isfinite(d)
+    if method == "minimum":
+        # Elevation above the tangent plane > 10°  ⇔  cos θ > sin 10°.
+        high = local_directions.reshape(r, -1, 3)[..., 2] > math.sin(math.radians(MIN_RADIUS_ELEVATION_DEGREES))
+        radii = np.where(hit & high, d, np.inf).min(axis=1)
+    else:
+        count = hit.sum(axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            if method == "harmonic":
+                radii = count / np.where(hit, 1.0 / np.maximum(d, 1e-30), 0.0).sum(axis=1)
+            else:
+                radii = np.where(hit, d, 0.0).sum(axis=1) / count
+        radii = np.where(count > 0, radii, np.inf)
+    return radii.astype(np.float32)
+
+
+def clamp_validity_radii(raw_radii, min_radius, max_radius):
+    """clip(raw, R_min, R_max) per record; inf (no hit) → R_max.
+    raw_radii: (r,); min_radius, max_radius: scalars or (r,).  Returns (r,) float32."""
+    return np.minimum(np.maximum(raw_radii, min_radius), max_radius).astype(np.float32)
+
+
+def guard_translational_gradients(translational, irradiance, raw_radii, radii, min_radius,
+                                  hit_distances, guard="radiance"):
+    """Limit ∇t E where the record sits near contact (tiny hit distances).
+
+    guard "radiance": where the radius was raised to R_min (raw < R_min), scale each
+    channel's ∇t so that |∇t|·R ≤ E (the first-order term cannot swing a texel at the edge
+    of the record by more than the record's own value; Radiance's ambcomp.c).
+    "mitsuba": scale ∇t by min(1, d_min/R_min), d_min the smallest hit distance over all
+    strata (Mitsuba's irrcache).  "none": unchanged.
+    translational: (r, 3, C) world or local; irradiance: (r, C); raw_radii, radii: (r,);
+    min_radius: scalar or (r,); hit_distances: (r, M, N).  Returns (r, 3, C) float32.
+    """
+    if guard not in GRADIENT_GUARDS:
+        raise ValueError(f"unknown gradient guard {guard!r}; expected one of {GRADIENT_GUARDS}")
+    g = translational.astype(np.float64)
+    r = g.shape[0]
+    min_radius = np.broadcast_to(np.asarray(min_radius, np.float64), (r,))
+    if guard == "radiance":
+        magnitude = np.linalg.norm(g, axis=1)  # (r, C)
+        limit = np.maximum(irradiance.astype(np.float64), 0.0)
+        swing = magnitude * np.asarray(radii, np.float64)[:, None]
+        with np.errstate(divide="ignore", invalid="ignore"):
+            scale = np.where(swing > limit, limit / swing, 1.0)
+        raised = np.asarray(raw_radii) < min_radius
+        g = g * np.where(raised[:, None], scale, 1.0)[:, None, :]
+    elif guard == "mitsuba":
+        d_min = hit_distances.reshape(r, -1).min(axis=1).astype(np.float64)
+        g = g * np.minimum(1.0, d_min / min_radius)[:, None, None]
+    return g.astype(np.float32)
+
+
+@njit(cache=True)
+def _clamp_to_neighbours(positions, radii, order, cell_keys, starts, origin, cell, dims):
+    count = positions.shape[0]
+    out = radii.copy()
+    for i in range(count):
+        px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
+        reach = radii[i]
+        lo = np.empty(3, np.int64)
+        hi = np.empty(3, np.int64)
+        for a in range(3):
+            lo[a] = max(0, int(math.floor((positions[i, a] - reach - origin[a]) / cell)))
+            hi[a] = min(dims[a] - 1, int(math.floor((positions[i, a] + reach - origin[a]) / cell)))
+        best = radii[i]
+        for cx in range(lo[0], hi[0] + 1):
+            for cy in range(lo[1], hi[1] + 1):
+                for cz in range(lo[2], hi[2] + 1):
+                    key = (cx * dims[1] + cy) * dims[2] + cz
+                    slot = np.searchsorted(cell_keys, key)
+                    if slot >= cell_keys.shape[0] or cell_keys[slot] != key:
+                        continue
+                    for s in range(starts[slot], starts[slot + 1]):
+                        jj = order[s]
+                        dx = positions[jj, 0] - px
+                        dy = positions[jj, 1] - py
+                        dz = positions[jj, 2] - pz
+                        bound = radii[jj] + math.sqrt(dx * dx + dy * dy + dz * dz)
+                        if bound < best:
+                            best = bound
+        out[i] = best
+    return out
+
+
+def clamp_radii_to_neighbours(positions, radii):
+    """Křivánek 2006's neighbour clamping: R_i ← min_j (R_j + |p_i − p_j|) over all records.
+
+    One pass is enough: by the triangle inequality the result already satisfies
+    R_i ≤ R_j + |p_i − p_j| for every pair.  Only records j within R_i of p_i can lower
+    R_i, so a uniform grid (cell = the median radius) finds them in about O(r·k).
+    positions: (r, 3) float; radii: (r,) float.  Returns (r,) float32 (≤ radii).
+    """
+    positions = np.ascontiguousarray(positions, np.float64)
+    radii = np.ascontiguousarray(radii, np.float64)
+    if len(radii) < 2:
+        return radii.astype(np.float32)
+    cell = max(float(np.median(radii)), 1e-30)
+    origin = positions.min(axis=0)
+    coords = np.floor((positions - origin) / cell).astype(np.int64)
+    dims = coords.max(axis=0) + 1
+    keys = (coords[:, 0] * dims[1] + coords[:, 1]) * dims[2] + coords[:, 2]
+    order = np.argsort(keys, kind="stable")
+    cell_keys, first = np.unique(keys[order], return_index=True)
+    starts = np.append(first, len(keys)).astype(np.int64)
+    out = _clamp_to_neighbours(positions, radii, order, cell_keys, starts, origin, cell, dims)
+    return out.astype(np.float32)
+
+
+@dataclass
+class IrradianceRecords:
+    """A set of r irradiance cache records, world space.
+
+    positions: (r, 3) float32; normals: (r, 3) float32 unit; irradiance: (r, 3) float32
+    (RGB, before albedo); rotational_gradients, translational_gradients: (r, 3, 3) float32
+    (world axis, channel); weight_radii: (r,) float32, the radius in the weight's distance
+    term (core.irradiance_weights.record_weight_radii of the validity radius).
+    """
+
+    positions: np.ndarray
+    normals: np.ndarray
+    irradiance: np.ndarray
+    rotational_gradients: np.ndarray
+    translational_gradients: np.ndarray
+    weight_radii: np.ndarray
+
+    def __post_init__(self):
+        self.positions = np.ascontiguousarray(self.positions, np.float32).reshape(-1, 3)
+        r = len(self.positions)
+        self.normals = np.ascontiguousarray(self.normals, np.float32).reshape(r, 3)
+        self.irradiance = np.ascontiguousarray(self.irradiance, np.float32).reshape(r, 3)
+        self.rotational_gradients = np.ascontiguousarray(self.rotational_gradients, np.float32).reshape(r, 3, 3)
+        self.translational_gradients = np.ascontiguousarray(self.translational_gradients, np.float32).reshape(r, 3, 3)
+        self.weight_radii = np.ascontiguousarray(self.weight_radii, np.float32).reshape(r)
+
+    def __len__(self):
+        return len(self.positions)
+
+    @classmethod
+    def empty(cls):
+        return cls(np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3)), np.zeros((0, 3, 3)),
+                   np.zeros((0, 3, 3)), np.zeros(0))
+
+    def concatenate(self, other):
+        """These records followed by `other`'s (indices of these stay the same)."""
+        return IrradianceRecords(*(np.concatenate([getattr(self, f), getattr(other, f)])
+                                   for f in ("positions", "normals", "irradiance", "rotational_gradients",
+                                             "translational_gradients", "weight_radii")))
+
+
+def records_from_strata(positions, frames, local_directions, radiance, hit_distances, min_radius, max_radius,
+                        radius_method="harmonic", gradient_guard="radiance", radius_scale=None):
+    """Everything above, in order, for r records of one gather.
+
+    positions: (r, 3) float32 record points; frames: (r, 3, 3) float32 rows tangent,
+    bitangent, normal (the frames the strata were traced in); local_directions: (r, M, N, 3)
+    float32 (record_strata_directions); radiance: (r, M, N, 3) float32, the light arriving
+    along each stratum's ray (the previous bounce at the hit, 0 for emitters and, for
+    indirect light, for misses); hit_distances: (r, M, N) float32, inf for misses;
+    min_radius, max_radius: scalars or (r,) (R_min, R_max).
+    Returns (IrradianceRecords, validity_radii (r,) float32 — clamped, before neighbour
+    clamping, which needs the whole set: clamp_radii_to_neighbours, then
+    core.irradiance_weights.record_weight_radii to refresh weight_radii).
+    """
+    from .irradiance_weights import RADIUS_SCALE, record_weight_radii
+
+    irradiance = record_irradiance(radiance)
+    raw = record_validity_radii(local_directions, hit_distances, radius_method)
+    radii = clamp_validity_radii(raw, min_radius, max_radius)
+    rotational = gradients_to_world(rotational_gradient_local(local_directions, radiance), frames)
+    translational = translational_gradient_local(radiance, hit_distances)
+    translational = guard_translational_gradients(translational, irradiance, raw, radii, min_radius, hit_distances,
+                                                  gradient_guard)
+    translational = gradients_to_world(translational, frames)
+    scale = RADIUS_SCALE if radius_scale is None else radius_scale
+    records = IrradianceRecords(positions, frames[:, 2], irradiance, rotational, translational,
+                                record_weight_radii(radii, min_radius, max_radius, scale))
+    return records, radii
