@@ -11,7 +11,8 @@ import os
 import sys
 import time
 
-from ..core.bake import LIGHTING_MODES, METHODS, BakeSettings, build_report, write_lightmaps, write_report
+from ..core.bake import (LIGHTING_MODES, METHODS, BakeSettings, build_report, default_samples, write_lightmaps,
+                         write_report)
 from ..core.errors import BakeCancelled, GIBakeError
 
 EXIT_OK = 0
@@ -46,7 +47,23 @@ def build_parser(with_scene: bool) -> argparse.ArgumentParser:
     bake.add_argument("--uv-map", metavar="NAME",
                       help="bake onto this existing UV map (default: 'GIBake' if present, else an xatlas unwrap)")
     bake.add_argument("--resolution", type=int, default=256, help="texels per side (default: 256)")
-    bake.add_argument("--samples", type=int, default=128, help="hemisphere rays per texel (default: 128)")
+    bake.add_argument("--samples", type=int, default=None,
+                      help="hemisphere rays per texel; with --method ic, rays per cache record "
+                           "(default: 128; ic: 1024)")
+    bake.add_argument("--direct-samples", type=int, default=0,
+                      help="rays per texel for direct light (default: --samples; ic: 128)")
+    cache = bake.add_argument_group("irradiance cache (--method ic)")
+    cache.add_argument("--kappa", type=float, default=1.0,
+                       help="κ of the record weight: larger means smaller records, more of them (default: 1)")
+    cache.add_argument("--min-radius", type=float, default=1.5,
+                       help="smallest record radius, in texels (default: 1.5)")
+    cache.add_argument("--max-radius", type=float, default=0.0,
+                       help="largest record radius, in texels (default: 0 = automatic, "
+                            "max(10 × min radius, 10%% of the object's size))")
+    cache.add_argument("--gradients", action=argparse.BooleanOptionalAction, default=True,
+                       help="first-order interpolation with rotational and translational gradients (default: on)")
+    cache.add_argument("--debug-records", metavar="PATH", default="",
+                       help="write a PNG per object into PATH marking record positions and radii")
     bake.add_argument("--ao-distance", type=float, default=None,
                       help="AO ray length (default: the scene's World › Light Settings › Distance, as Cycles)")
     bake.add_argument("--seed", type=int, default=0, help="random seed (default: 0)")
@@ -78,7 +95,13 @@ def bake_loaded_file(args, started_at, load_seconds=0.0) -> int:
         lighting=args.lighting,
         method=args.method,
         resolution=args.resolution,
-        samples=args.samples,
+        samples=args.samples if args.samples is not None else default_samples(args.method),
+        direct_samples=args.direct_samples,
+        kappa=args.kappa,
+        min_radius=args.min_radius,
+        max_radius=args.max_radius,
+        gradients=args.gradients,
+        debug_records=args.debug_records,
         ao_distance=scene_ao_distance(scene) if args.ao_distance is None else args.ao_distance,
         seed=args.seed,
         threads=args.threads,

@@ -7,6 +7,7 @@ or by the caller's own image code.
 """
 
 import json
+import math
 import os
 import re
 import time
@@ -20,6 +21,7 @@ from .ao import ao_brute_force_steps
 from .direct import direct_light_steps
 from .gather import HitLight, LightmapLookup, final_gather_steps, lookup_image
 from .indirect import indirect_light_steps
+from .irradiance_cache import CacheSettings, TexelIrradianceCache, record_debug_image
 from .contact import contact_probe_for
 from .dilate import dilate
 from .errors import BakeCancelled, BakeInputError
@@ -31,7 +33,15 @@ from .tracer import Tracer, default_thread_count
 from .unwrap import unwrap_xatlas
 
 LIGHTING_MODES = ("ao", "direct", "indirect", "full")
-METHODS = ("brute", "path")
+DEFAULT_IC_DIRECT_SAMPLES = 128
+DEFAULT_SAMPLES = 128
+DEFAULT_IC_RAYS_PER_RECORD = 1024
+
+
+def default_samples(method: str) -> int:
+    """Rays per texel, or for 'ic' rays per record, when the user gives none."""
+    return DEFAULT_IC_RAYS_PER_RECORD if method == "ic" else DEFAULT_SAMPLES
+METHODS = ("brute", "path", "ic")
 STAGES = ("load", "export", "unwrap", "texels", "trace", "post", "write")
 
 
@@ -46,6 +56,14 @@ class BakeSettings:
     threads: int = 0  # 0: all cores
     margin: int = 4
     bounces: int = 4  # diffuse scatterings of indirect light (Cycles' Diffuse bounce limit)
+    # Irradiance caching (method 'ic'): `samples` are rays per record; direct light stays
+    # per texel with `direct_samples` footprint rays (0: DEFAULT_IC_DIRECT_SAMPLES).
+    kappa: float = 1.0
+    min_radius: float = 1.5  # R_min in texel footprints
+    max_radius: float = 0.0  # R_max in texel footprints; 0: automatic (core.irradiance_cache)
+    gradients: bool = True
+    direct_samples: int = 0
+    debug_records: str = ""  # folder for a PNG per object marking records, or ""
 
     def validate(self):
         if self.lighting not in LIGHTING_MODES:
@@ -63,6 +81,26 @@ class BakeSettings:
             raise BakeInputError(f"bounces must be ≥ 0 (got {self.bounces})")
         if int(self.threads) < 0:
             raise BakeInputError(f"threads must be ≥ 0 (got {self.threads})")
+        if not (np.isfinite(self.kappa) and self.kappa > 0):
+            raise BakeInputError(f"kappa must be a number > 0 (got {self.kappa})")
+        if not (np.isfinite(self.min_radius) and self.min_radius > 0):
+            raise BakeInputError(f"min radius must be > 0 texels (got {self.min_radius})")
+        if not np.isfinite(self.max_radius) or (self.max_radius and self.max_radius < self.min_radius):
+            raise BakeInputError(f"max radius must be 0 (automatic) or ≥ min radius (got {self.max_radius})")
+        if int(self.direct_samples) < 0:
+            raise BakeInputError(f"direct samples must be ≥ 0 (got {self.direct_samples})")
+
+    @property
+    def texel_samples(self) -> int:
+        """Footprint rays per texel for what is computed per texel (direct light)."""
+        if self.method == "ic":
+            return int(self.direct_samples) or DEFAULT_IC_DIRECT_SAMPLES
+        return int(self.direct_samples) or int(self.samples)
+
+    def cache_settings(self):
+        return CacheSettings(rays_per_record=int(self.samples), kappa=float(self.kappa),
+                             min_radius_texels=float(self.min_radius), max_radius_texels=float(self.max_radius),
+                             gradients=bool(self.gradients))
 
     @property
     def thread_count(self) -> int:
@@ -105,6 +143,7 @@ class TargetLightmap:
 class BakeResult:
     lightmaps: list = field(default_factory=list)
     rays: int = 0
+    cache: dict = field(default_factory=dict)  # irradiance cache statistics (method 'ic')
     timer: StageTimer = field(default_factory=StageTimer)
     log: BakeLog = field(default_factory=BakeLog)
 
@@ -216,10 +255,10 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
             work.append(TargetWork(lightmap, texels, surface, contact_probe))
         if uses_final_gather(settings):
             all_values = yield from _gathered_values(settings, tracer, geometry, work, scene_lights, timer,
-                                                     should_stop)
+                                                     should_stop, result.cache)
         else:
             all_values = yield from _per_object_values(settings, tracer, geometry, work, scene_lights, timer,
-                                                       should_stop)
+                                                       should_stop, result.cache)
         for target, values in zip(work, all_values):
             lightmap, texels, res = target.lightmap, target.texels, target.lightmap.resolution
             with timer.stage("post"):
@@ -272,13 +311,47 @@ def _drain(steps, timer, progress):
         yield progress(fraction)
 
 
-def _per_object_values(settings, tracer, geometry, work, scene_lights, timer, should_stop):
+def _placed_cache(settings, tracer, target, order, timer, stats, progress):
+    """A target's irradiance cache with its records placed (steps); records its statistics."""
+    with timer.stage("trace"):
+        cache = TexelIrradianceCache(tracer, target.surface, target.texels, target.lightmap.resolution,
+                                     settings.cache_settings(), settings.seed, 100_003 + order, target.contact_probe)
+    yield from _drain(cache.place_records_steps(), timer, progress)
+    entry = stats.setdefault("objects", {})
+    entry[target.lightmap.name] = {"records": cache.record_count, "record_rays": int(cache.rays_traced),
+                                   "texels": int(target.texels.count), "iterations": cache.iterations}
+    records = sum(e["records"] for e in entry.values())
+    texel_count = sum(e["texels"] for e in entry.values())
+    stats.update(records=records, record_rays=sum(e["record_rays"] for e in entry.values()),
+                 hit_rate=round(1.0 - records / max(texel_count, 1), 6))
+    if settings.debug_records:
+        with timer.stage("write"):
+            write_record_image(settings.debug_records, target.lightmap.name, cache)
+    return cache
+
+
+def write_record_image(folder, name, cache):
+    """`<folder>/<object>_records.png`: the object's records (core.irradiance_cache)."""
+    os.makedirs(folder, exist_ok=True)
+    stem = _UNSAFE.sub("_", name).lstrip(".") or "object"
+    write_image(os.path.join(folder, f"{stem}_records.png"), record_debug_image(cache))
+
+
+def _per_object_values(settings, tracer, geometry, work, scene_lights, timer, should_stop, result_cache=None):
     """AO, direct light or path-traced light, object after object: list of (k, …) values."""
     total_work = sum(t.texels.count for t in work) or 1
     done_work, all_values = 0, []
     for order, target in enumerate(work):
         message = f"tracing {target.lightmap.name}"
         yield (done_work / total_work, message)
+        if settings.lighting == "ao" and settings.method == "ic":
+            cache = yield from _placed_cache(settings, tracer, target, order, timer, result_cache,
+                                             lambda f: ((done_work + f * target.texels.count) / total_work, message))
+            with timer.stage("trace"):
+                values = (cache.interpolate(cache.ao_radiance(settings.ao_distance))[:, 0] / math.pi).astype(np.float32)
+            all_values.append(np.minimum(values, 1.0))
+            done_work += target.texels.count
+            continue
         if settings.lighting == "ao":
             steps = ao_brute_force_steps(
                 tracer, target.surface, settings.samples, settings.ao_distance, settings.seed,
@@ -295,10 +368,14 @@ def _per_object_values(settings, tracer, geometry, work, scene_lights, timer, sh
     return all_values
 
 
-def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, should_stop):
+def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, should_stop, result_cache=None):
     """Direct light at every target, then `bounces` final-gather passes (core.gather), each
-    looking up the previous pass's lightmaps of all targets: list of (k, 3) values."""
-    world = None if scene_lights.world is None else scene_lights.world.radiance
+    looking up the previous pass's lightmaps of all targets: list of (k, 3) values.
+
+    With method 'ic' each pass interpolates irradiance cache records instead of gathering
+    at every texel; the records' strata are traced once and re-shaded per pass.
+    """
+    world = scene_lights.world
     passes = 1 + int(settings.bounces)
     total_work = (sum(t.texels.count for t in work) or 1) * passes
     done_work = 0
@@ -310,10 +387,17 @@ def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, shou
         done_work += count
         return values
 
+    caches = []
+    if settings.method == "ic":
+        for order, target in enumerate(work):
+            message = f"placing records on {target.lightmap.name}"
+            count = target.texels.count
+            caches.append((yield from _placed_cache(settings, tracer, target, order, timer, result_cache,
+                                                    lambda f: ((done_work + 0.5 * f * count) / total_work, message))))
     direct = []
     for order, target in enumerate(work):
         direct.append((yield from run(lambda: direct_light_steps(
-            tracer, target.surface, scene_lights.lights, world, settings.samples, settings.seed, stream=order,
+            tracer, target.surface, scene_lights.lights, world, settings.texel_samples, settings.seed, stream=order,
             contact_probe=target.contact_probe, should_stop=should_stop),
             f"direct light on {target.lightmap.name}", target.texels.count)))
     lookup = LightmapLookup(geometry, [t.lightmap.instance_index for t in work],
@@ -327,6 +411,13 @@ def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, shou
                                      for t, values in zip(work, light)])
         indirect = []
         for order, target in enumerate(work):
+            if caches:
+                with timer.stage("trace"):
+                    radiance = caches[order].gathered_radiance(hit_light, bounce - 1, bounce)
+                    indirect.append((caches[order].interpolate(radiance) / math.pi).astype(np.float32))
+                done_work += target.texels.count
+                yield (done_work / total_work, f"bounce {bounce} on {target.lightmap.name}")
+                continue
             stream = 1 + bounce * len(work) + order
             indirect.append((yield from run(lambda: final_gather_steps(
                 hit_light, target.surface, bounce - 1, settings.samples, settings.seed, stream=stream,
@@ -338,11 +429,11 @@ def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, shou
 
 def _light_steps(settings, tracer, geometry, surface, scene_lights, stream, contact_probe, should_stop):
     """Direct, indirect or both ('full'), as one generator of fractions returning (k, 3) E/π."""
-    world = None if scene_lights.world is None else scene_lights.world.radiance
+    world = scene_lights.world  # a core.lights.WorldLight (uniform or environment) or None
     parts = []
     if settings.lighting in ("direct", "full"):
         parts.append(lambda: direct_light_steps(
-            tracer, surface, scene_lights.lights, world, settings.samples, settings.seed,
+            tracer, surface, scene_lights.lights, world, settings.texel_samples, settings.seed,
             stream=stream, contact_probe=contact_probe, should_stop=should_stop))
     if settings.lighting in ("indirect", "full"):
         parts.append(lambda: indirect_light_steps(
@@ -405,6 +496,7 @@ def build_report(result: BakeResult, settings: BakeSettings, wall_seconds: float
         "seconds": round(wall_seconds, 6),
         "stages": {k: round(v, 6) for k, v in result.timer.seconds.items()},
         "rays": int(result.rays),
+        **({"cache": result.cache} if result.cache else {}),
         "settings": {**asdict(settings), "threads": settings.thread_count},
         "objects": [
             {

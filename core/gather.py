@@ -27,6 +27,7 @@ import numpy as np
 from .dilate import dilate
 from .direct import UNBOUNDED, irradiance_from_lights
 from .indirect import _hit_frames
+from .lights import as_world_light
 from .ray_offset import offset_ray_origin
 from .sampling import orthonormal_basis, sample_cosine_hemisphere
 from .texel_rays import TexelRays, run_items
@@ -128,15 +129,16 @@ class HitLight:
     """ρ · B_level at ray hits: the radiance (as E/π) leaving the surfaces rays find.
 
     levels: list of per-target lookup images, levels[j] holding B_j (j = 0: direct).
-    lights, world_radiance: as core.direct; used only at hits on non-target objects.
+    lights, world: as core.direct (world: a core.lights.WorldLight, a (3,) radiance or
+    None); used only at hits evaluated on the spot (other objects, near hits).
     """
 
-    def __init__(self, tracer, geometry, lookup: LightmapLookup, lights, world_radiance):
+    def __init__(self, tracer, geometry, lookup: LightmapLookup, lights, world):
         self.tracer = tracer
         self.geometry = geometry
         self.lookup = lookup
         self.lights = lights
-        self.world = None if world_radiance is None else np.asarray(world_radiance, dtype=np.float64)
+        self.world = as_world_light(world)
         self.levels = []
 
     def outgoing(self, triangle, u, v, directions, level: int, rng, distance=None):
@@ -164,7 +166,7 @@ class HitLight:
         if self.lights:
             light += irradiance_from_lights(self.tracer, self.lights, origins, shading,
                                             ground.astype(np.float64), rng) / math.pi
-        has_world = self.world is not None and bool(self.world.any())
+        has_world = self.world is not None
         if not has_world and level < 1:
             return light  # nothing further: no sky to find, no bounce left
         local = sample_cosine_hemisphere(rng.random(len(triangle)), rng.random(len(triangle)))
@@ -173,8 +175,8 @@ class HitLight:
         above = np.einsum("mk,mk->m", ray_d, ground) > 0.0
         hit_triangle, hit_t, hu, hv = self.tracer.intersect(origins, ray_d, UNBOUNDED, parallel=False)
         escaped = above & (hit_triangle < 0)
-        if has_world:
-            light[escaped] += self.world
+        if has_world and escaped.any():
+            light[escaped] += self.world.radiance_toward(ray_d[escaped])
         if level >= 1:
             rows = np.flatnonzero(above & (hit_triangle >= 0))
             if len(rows):

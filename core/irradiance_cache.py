@@ -1,0 +1,359 @@
+"""Irradiance caching at lightmap texels: gather at a few texels, interpolate everywhere else.
+
+Indirect light (and AO) changes slowly over a surface, so a hemisphere gather of hundreds
+of rays is made only at *record* texels, and every texel interpolates the records around
+it with the Tabellion–Lamorlette weight and Ward–Heckbert / Křivánek gradients
+(core.irradiance_records, core.irradiance_weights, REFERENCE.md §1).
+
+The lazy scheme ("interpolate if valid records cover p, else make a record at p") depends
+on the order texels are visited, which would make the image depend on thread timing.  It
+runs here as a wavefront instead, coarse to fine: query every texel; among the uncovered
+ones on a lattice of `spacing` texels, choose records greedily in a fixed priority order,
+at least `spacing` texel footprints apart; trace all their strata in one parallel batch;
+insert; halve the spacing; repeat until every texel is covered.  Each record covers its
+own texel (w = 1 there), so this ends, and the records depend only on the seed.
+
+Record placement depends on geometry only (hit distances fix the radii), so the strata are
+traced once and kept: each bounce of indirect light re-evaluates the radiance at the same
+hits from the previous bounce's lightmaps (core.gather.HitLight) and re-interpolates, and
+N bounces cost one set of record rays.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+from numba import types as numba_types
+from numba.typed import Dict
+
+from .contact import FREE, FULL, points_in_contact, texel_contact_states
+from .irradiance_octree import IrradianceOctree
+from .irradiance_records import (
+    IrradianceRecords, clamp_radii_to_neighbours, clamp_validity_radii, gradients_to_world,
+    guard_translational_gradients, record_irradiance, record_strata_directions, record_validity_radii,
+    rotational_gradient_local, strata_shape, strata_to_world, translational_gradient_local,
+)
+from .irradiance_weights import RADIUS_SCALE, behind_epsilons, record_weight_radii
+from .ray_offset import offset_ray_origin
+from .sampling import randomly_rotated_frames
+from .texel_rays import work_item_rng
+
+UNBOUNDED = np.float32(1e30)
+# The automatic R_max: a fraction of the object's bounding-box diagonal (but never below
+# 10 R_min, the seed's default).  A cap in texels would tie the record count of a flat,
+# open wall to the resolution (4× the records at 2× the resolution); one in the object's
+# size keeps it tied to the geometry, as the issue asks.
+AUTO_MAX_RADIUS_FRACTION = 0.1
+SEED_MAX_RADIUS_FACTOR = 10.0
+# Record rays traced per batch of the wavefront (memory: ~28 bytes kept per ray).
+BATCH_RAYS = 2_000_000
+# Radiance evaluations per work item on the tracer's pool (one random stream each).
+SHADE_CHUNK = 65_536
+
+
+@dataclass
+class CacheSettings:
+    """rays_per_record: M·N strata per record (500–5000 is the seed's range); kappa: the
+    weight's κ (larger: smaller records, more of them); min_radius_texels: R_min in texel
+    footprints; max_radius_texels: R_max in texel footprints, 0 for automatic (see
+    AUTO_MAX_RADIUS_FRACTION); gradients: first-order interpolation; radius_method,
+    gradient_guard: see core.irradiance_records."""
+
+    rays_per_record: int = 1024
+    kappa: float = 1.0
+    min_radius_texels: float = 1.5
+    max_radius_texels: float = 0.0
+    gradients: bool = True
+    radius_method: str = "harmonic"
+    gradient_guard: str = "radiance"
+    neighbour_clamping: bool = True
+    radius_scale: float = RADIUS_SCALE
+
+
+def texel_footprints(surface):
+    """World edge length of each texel: (k,) float64 sqrt(|∂p/∂x × ∂p/∂y|)."""
+    if surface.position_dx is None:
+        return np.full(len(surface.positions), 1e-3)
+    area = np.linalg.norm(np.cross(surface.position_dx.astype(np.float64), surface.position_dy.astype(np.float64)),
+                          axis=1)
+    return np.sqrt(np.maximum(area, 1e-30))
+
+
+@njit(cache=True)
+def _choose_separated(points, separation, cell):
+    """Greedy, in the given order: keep a point unless a kept one lies within its separation.
+    points: (c, 3) float64; separation: (c,) float64 ≤ cell.  Returns (c,) bool."""
+    count = points.shape[0]
+    keep = np.zeros(count, np.bool_)
+    heads = Dict.empty(key_type=numba_types.int64, value_type=numba_types.int64)
+    chain = np.full(count, -1, np.int64)
+    for i in range(count):
+        cx = int(math.floor(points[i, 0] / cell))
+        cy = int(math.floor(points[i, 1] / cell))
+        cz = int(math.floor(points[i, 2] / cell))
+        near = False
+        for dx in range(-1, 2):
+            for dy in range(-1, 2):
+                for dz in range(-1, 2):
+                    key = ((cx + dx) * 73856093) ^ ((cy + dy) * 19349663) ^ ((cz + dz) * 83492791)
+                    j = heads[key] if key in heads else np.int64(-1)
+                    while j >= 0 and not near:
+                        ex = points[j, 0] - points[i, 0]
+                        ey = points[j, 1] - points[i, 1]
+                        ez = points[j, 2] - points[i, 2]
+                        if ex * ex + ey * ey + ez * ez < separation[i] * separation[i]:
+                            near = True
+                        j = chain[j]
+        if near:
+            continue
+        keep[i] = True
+        key = (cx * 73856093) ^ (cy * 19349663) ^ (cz * 83492791)
+        chain[i] = heads[key] if key in heads else np.int64(-1)
+        heads[key] = np.int64(i)
+    return keep
+
+
+def _lattice_rank(texel_index, resolution):
+    """(k,) int: the coarsest power-of-two lattice each texel lies on (bits of x | y that
+    are trailing zeros), the priority of the greedy choice."""
+    x = texel_index % resolution
+    y = texel_index // resolution
+    both = (x | y).astype(np.int64)
+    rank = np.full(len(both), 31, np.int64)
+    nonzero = both > 0
+    rank[nonzero] = np.log2(both[nonzero] & -both[nonzero]).astype(np.int64)
+    return rank
+
+
+class TexelIrradianceCache:
+    """The records of one target's texels, their traced strata, and interpolation.
+
+    surface: core.texels.TexelSurface (k texels); texels: its core.texels.TexelSet;
+    resolution: texels per side; ao_distance: for AO caches, the occlusion distance (> 0;
+    None for irradiance).
+    """
+
+    def __init__(self, tracer, surface, texels, resolution: int, settings: CacheSettings, seed: int = 0,
+                 stream: int = 0, contact_probe=None):
+        self.tracer = tracer
+        self.surface = surface
+        self.texels = texels
+        self.resolution = int(resolution)
+        self.settings = settings
+        self.seed, self.stream = seed, stream
+        self.contact_probe = contact_probe
+        self.m, self.n = strata_shape(settings.rays_per_record)
+        count = len(surface.positions)
+        self.footprints = texel_footprints(surface)
+        self.min_radii = settings.min_radius_texels * self.footprints
+        if settings.max_radius_texels > 0:
+            self.max_radii = np.maximum(settings.max_radius_texels * self.footprints, self.min_radii)
+        else:
+            low, high = surface.positions.min(axis=0), surface.positions.max(axis=0)
+            diagonal = float(np.linalg.norm(high.astype(np.float64) - low)) if count else 0.0
+            self.max_radii = np.maximum(SEED_MAX_RADIUS_FACTOR * self.min_radii, AUTO_MAX_RADIUS_FRACTION * diagonal)
+        self.epsilons = behind_epsilons(self.min_radii)
+        self.contact = (texel_contact_states(contact_probe, surface) if contact_probe is not None
+                        else np.full(count, FREE, np.int8))
+        self.record_texels = np.zeros(0, np.int64)
+        self.frames = np.zeros((0, 3, 3), np.float32)
+        self.local_directions = np.zeros((0, self.m, self.n, 3), np.float32)
+        self.hit_triangles = np.zeros((0, self.m, self.n), np.int32)
+        self.hit_u = np.zeros((0, self.m, self.n), np.float32)
+        self.hit_v = np.zeros((0, self.m, self.n), np.float32)
+        self.hit_distances = np.zeros((0, self.m, self.n), np.float32)
+        self.dead = np.zeros((0, self.m, self.n), bool)
+        self.raw_radii = np.zeros(0, np.float32)
+        self.radii = np.zeros(0, np.float32)
+        self.rays_traced = 0
+        self.iterations = 0
+
+    # --- placement -------------------------------------------------------------------
+
+    def _weight_radii(self):
+        rows = self.record_texels
+        return record_weight_radii(self.radii, self.min_radii[rows], self.max_radii[rows], self.settings.radius_scale)
+
+    def _coverage(self):
+        """(k,) bool: texels with at least one record of positive weight."""
+        count = len(self.surface.positions)
+        if not len(self.record_texels):
+            return np.zeros(count, bool)
+        r = len(self.record_texels)
+        records = IrradianceRecords(self.surface.positions[self.record_texels],
+                                    self.surface.shading_normals[self.record_texels], np.zeros((r, 3)),
+                                    np.zeros((r, 3, 3)), np.zeros((r, 3, 3)), self._weight_radii())
+        octree = IrradianceOctree(records, self.settings.kappa)
+        _, weight_sums, _ = octree.query(self.surface.positions, self.surface.shading_normals, self.epsilons, False)
+        return weight_sums > 0.0
+
+    def place_records_steps(self):
+        """Wavefront placement, as steps (fraction of texels covered yielded)."""
+        count = len(self.surface.positions)
+        if count == 0:
+            return
+        rank = _lattice_rank(self.texels.texel_index, self.resolution)
+        spacing = 1 << int(min(5, max(0, math.floor(math.log2(max(1, self.resolution // 4))))))
+        order_key = np.lexsort((np.arange(count), -rank))
+        while True:
+            covered = self._coverage()
+            if covered.all():
+                break
+            level = int(math.log2(spacing))
+            uncovered = ~covered[order_key]
+            candidates = order_key[uncovered & (rank[order_key] >= level)]
+            if not len(candidates):
+                spacing = max(1, spacing // 2)
+                continue
+            separation = spacing * self.footprints[candidates]
+            cell = float(separation.max())
+            keep = _choose_separated(self.surface.positions[candidates].astype(np.float64), separation, cell)
+            self._add_records(candidates[keep])
+            self.iterations += 1
+            spacing = max(1, spacing // 2)
+            yield float(covered.mean())
+
+    def _add_records(self, rows):
+        """Trace the strata of new records at texels `rows` and fix their radii."""
+        rng = work_item_rng(self.seed, self.stream, 1_000_003 + self.iterations)
+        surface, m, n = self.surface, self.m, self.n
+        normals = surface.shading_normals[rows]
+        frames = randomly_rotated_frames(normals, rng)
+        local = record_strata_directions(len(rows), m, n, rng)
+        directions = strata_to_world(local, frames)
+        ground = surface.geometric_normals[rows]
+        origins = offset_ray_origin(surface.positions[rows], ground)
+        # Strata below the geometric surface (smooth shading) and records touching another
+        # object carry no light; they are left out of the radius too.
+        dead = np.einsum("rmnk,rk->rmn", directions, ground) <= 0.0
+        state = self.contact[rows]
+        touching = state == FULL
+        partial = np.flatnonzero(state > FREE)
+        if len(partial) and self.contact_probe is not None:
+            touching[partial] = points_in_contact(self.contact_probe, surface.positions[rows[partial]],
+                                                  ground[partial].astype(np.float32))
+        dead |= touching[:, None, None]
+        flat_o = np.repeat(origins, m * n, axis=0)
+        flat_d = directions.reshape(-1, 3)
+        triangle, distance, u, v = self.tracer.intersect(flat_o, flat_d, UNBOUNDED, parallel=True)
+        self.rays_traced += len(flat_d)
+        shape = (len(rows), m, n)
+        triangle = triangle.reshape(shape).astype(np.int32)
+        distance = np.where(triangle >= 0, distance.reshape(shape), np.inf).astype(np.float32)
+        counted = np.where(dead, np.inf, distance)
+        raw = record_validity_radii(local, counted, self.settings.radius_method)
+        # A record in contact sees nothing: its light is 0 and its reach the smallest.
+        raw = np.where(touching, self.min_radii[rows], raw).astype(np.float32)
+        self.record_texels = np.concatenate([self.record_texels, rows])
+        self.frames = np.concatenate([self.frames, frames])
+        self.local_directions = np.concatenate([self.local_directions, local])
+        self.hit_triangles = np.concatenate([self.hit_triangles, np.where(dead, -1, triangle)])
+        self.hit_u = np.concatenate([self.hit_u, u.reshape(shape)])
+        self.hit_v = np.concatenate([self.hit_v, v.reshape(shape)])
+        self.hit_distances = np.concatenate([self.hit_distances, distance])
+        self.dead = np.concatenate([self.dead, dead])
+        self.raw_radii = np.concatenate([self.raw_radii, raw])
+        all_rows = self.record_texels
+        radii = clamp_validity_radii(self.raw_radii, self.min_radii[all_rows], self.max_radii[all_rows])
+        if self.settings.neighbour_clamping:
+            radii = np.maximum(clamp_radii_to_neighbours(self.surface.positions[all_rows], radii),
+                               self.min_radii[all_rows]).astype(np.float32)
+        self.radii = radii
+
+    # --- evaluation ------------------------------------------------------------------
+
+    @property
+    def record_count(self) -> int:
+        return len(self.record_texels)
+
+    def world_directions(self):
+        """(r, M, N, 3) float32 world directions of every stratum."""
+        return strata_to_world(self.local_directions, self.frames)
+
+    def interpolate(self, radiance):
+        """Texel irradiance from per-stratum radiance (r, M, N, 3): (k, 3) float32 E.
+
+        Misses and dead strata must carry 0 (or the world, for AO's open sky).
+        """
+        s = self.settings
+        rows = self.record_texels
+        irradiance = record_irradiance(radiance)
+        if s.gradients:
+            distances = np.where(self.dead, np.inf, self.hit_distances)
+            rotational = gradients_to_world(rotational_gradient_local(self.local_directions, radiance), self.frames)
+            translational = gradients_to_world(translational_gradient_local(radiance, distances), self.frames)
+            translational = guard_translational_gradients(translational, irradiance, self.raw_radii, self.radii,
+                                                          self.min_radii[rows], distances, s.gradient_guard)
+        else:
+            rotational = translational = np.zeros((len(rows), 3, 3), np.float32)
+        records = IrradianceRecords(self.surface.positions[rows], self.surface.shading_normals[rows], irradiance,
+                                    rotational, translational, self._weight_radii())
+        octree = IrradianceOctree(records, s.kappa)
+        values, weight_sums, _ = octree.query(self.surface.positions, self.surface.shading_normals, self.epsilons,
+                                              s.gradients)
+        if not np.all(weight_sums > 0.0):
+            raise FloatingPointError("irradiance cache left texels uncovered")
+        return np.maximum(values, 0.0)
+
+    def ao_radiance(self, distance: float):
+        """(r, M, N, 3) float32: 1 where a stratum is open within `distance` (≤ 0: no
+        occluder counts, as core.ao), else 0."""
+        open_sky = ~self.dead & ((self.hit_triangles < 0) | (self.hit_distances > distance) | (distance <= 0.0))
+        return np.repeat(open_sky[..., None].astype(np.float32), 3, axis=-1)
+
+    def gathered_radiance(self, hit_light, level: int, seed_offset: int = 0):
+        """(r, M, N, 3) float64 ρ · B_level at every stratum's hit (0 for misses and dead
+        strata), evaluated in chunks on the tracer's pool."""
+        shape = self.hit_triangles.shape
+        triangle = self.hit_triangles.reshape(-1)
+        rows = np.flatnonzero(triangle >= 0)
+        directions = self.world_directions().reshape(-1, 3)
+        u, v, t = self.hit_u.reshape(-1), self.hit_v.reshape(-1), self.hit_distances.reshape(-1)
+        out = np.zeros((len(triangle), 3))
+        chunks = [rows[i:i + SHADE_CHUNK] for i in range(0, len(rows), SHADE_CHUNK)]
+
+        def shade(number):
+            part = chunks[number]
+            rng = work_item_rng(self.seed, self.stream, 2_000_003 + 7919 * seed_offset + number)
+            return hit_light.outgoing(triangle[part], u[part].astype(np.float64), v[part].astype(np.float64),
+                                      directions[part], level, rng, t[part])
+
+        for number, value in enumerate(self.tracer.map_in_order(shade, range(len(chunks)))):
+            out[chunks[number]] = value
+        return out.reshape(*shape, 3)
+
+
+def record_debug_image(cache: TexelIrradianceCache):
+    """A picture of the records on the lightmap: (res, res, 3) float32 in [0, 1].
+
+    Covered texels are grey, shaded by how many texel footprints the nearest record's
+    reach (R_w/κ) spans (dark: small records); record texels are red.
+    """
+    res = cache.resolution
+    image = np.zeros((res * res, 3), np.float32)
+    index = cache.texels.texel_index
+    image[index] = 0.25
+    if cache.record_count:
+        reach = cache._weight_radii() / cache.settings.kappa / cache.footprints[cache.record_texels]
+        scale = np.clip(np.log2(np.maximum(reach, 1.0)) / 6.0, 0.0, 1.0)  # 1 → 64 texels
+        # Each record lights the texels within its reach on the texel grid, brightest wins.
+        x = index % res
+        y = index // res
+        rx, ry = x[cache.record_texels], y[cache.record_texels]
+        image[index[cache.record_texels]] = np.stack([np.ones_like(scale), 0.3 * scale, 0.3 * scale], axis=1)
+        grey = np.zeros(res * res, np.float32)
+        order = np.argsort(scale)
+        for i in order:  # larger records drawn last so their reach shows
+            r = max(1, int(reach[i]))
+            x0, x1 = max(0, rx[i] - r), min(res, rx[i] + r + 1)
+            y0, y1 = max(0, ry[i] - r), min(res, ry[i] + r + 1)
+            block = grey.reshape(res, res)[y0:y1, x0:x1]
+            yy, xx = np.mgrid[y0:y1, x0:x1]
+            inside = (xx - rx[i]) ** 2 + (yy - ry[i]) ** 2 <= r * r
+            block[inside] = np.maximum(block[inside], 0.25 + 0.6 * scale[i])
+        covered = np.zeros(res * res, bool)
+        covered[index] = True
+        covered[index[cache.record_texels]] = False
+        image[covered] = grey[covered][:, None]
+    return image.reshape(res, res, 3)
