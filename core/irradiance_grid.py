@@ -2,8 +2,9 @@
 as core.irradiance_octree (which stays the tested reference).
 
 Each record's sphere (p_i, R_w,i/κ) is stored in every grid cell it overlaps; a query
-binary-searches the one cell holding p among the occupied cells (sorted 64-bit keys) and
-tests that cell's records only.  A cell's list is in ascending record index, so S(p) is
+finds the one cell holding p (in a dense cell table, or by binary search among the
+occupied cells' sorted keys when the table would be mostly empty) and tests that cell's
+records only.  A cell's list is in ascending record index, so S(p) is
 summed in the same order as the octree and the brute-force lookup: identical results,
 without the octree's root → leaf walk or its per-query sort.
 
@@ -27,6 +28,10 @@ GRID_CELL_FACTOR = 1.0
 # Mean cells per record allowed before the cell grows (memory: 4 bytes per entry).
 MAX_CELLS_PER_RECORD = 64
 QUERY_CHUNK = 256
+# A dense cell table (8 bytes a cell) when it is at most this many cells per stored entry
+# (or small anyway); beyond, the occupied cells' sorted keys and a binary search per query.
+DENSE_CELLS_PER_ENTRY = 4
+DENSE_CELLS_ALWAYS = 1 << 16
 
 
 @njit(cache=True)
@@ -58,14 +63,31 @@ def _cell_pairs(positions, radii, origin, cell, dims, count_only, out_keys, out_
     return pairs
 
 
+@njit(cache=True)
+def _counting_sort(keys, owners, cells):
+    """Dense CSR: starts (cells + 1,) and the owners grouped by cell, stable (ascending
+    record index within a cell, as the pairs come in record order)."""
+    starts = np.zeros(cells + 1, np.int64)
+    for p in range(keys.shape[0]):
+        starts[keys[p] + 1] += 1
+    for c in range(cells):
+        starts[c + 1] += starts[c]
+    fill = starts[:-1].copy()
+    grouped = np.empty(keys.shape[0], np.int32)
+    for p in range(keys.shape[0]):
+        grouped[fill[keys[p]]] = owners[p]
+        fill[keys[p]] += 1
+    return starts, grouped
+
+
 @njit(parallel=True, cache=True)
-def _query(cell_keys, starts, cell_records, origin, cell, dims, points, query_normals, epsilons, kappa,
+def _query(dense, cell_keys, starts, cell_records, origin, cell, dims, points, query_normals, epsilons, kappa,
            use_gradients, positions, normals, irradiance, rotational, translational, weight_radii,
            out_irradiance, out_weight_sums, out_counts):
     q_count = points.shape[0]
     chunks = (q_count + QUERY_CHUNK - 1) // QUERY_CHUNK
     most = 1
-    for c in range(cell_keys.shape[0]):
+    for c in range(starts.shape[0] - 1):
         most = max(most, starts[c + 1] - starts[c])
     for chunk in prange(chunks):
         ids = np.empty(most, np.int64)
@@ -80,8 +102,13 @@ def _query(cell_keys, starts, cell_records, origin, cell, dims, points, query_no
             fz = math.floor((pz - origin[2]) / cell)
             if 0 <= fx < dims[0] and 0 <= fy < dims[1] and 0 <= fz < dims[2]:
                 key = (int(fx) * dims[1] + int(fy)) * dims[2] + int(fz)
-                slot = np.searchsorted(cell_keys, key)
-                if slot < cell_keys.shape[0] and cell_keys[slot] == key:
+                if dense:
+                    slot = key
+                else:
+                    slot = np.searchsorted(cell_keys, key)
+                    if slot >= cell_keys.shape[0] or cell_keys[slot] != key:
+                        slot = -1
+                if slot >= 0:
                     for s in range(starts[slot], starts[slot + 1]):
                         i = cell_records[s]
                         w = record_weight(i, px, py, pz, nx, ny, nz, epsilons[q], kappa, positions, normals,
@@ -133,12 +160,20 @@ class IrradianceGrid:
             _cell_pairs(positions, radii, lo, cell, dims, False, keys, owners)
         else:
             keys, owners = keys[:0], owners[:0]
-        # Stable: within a cell, records stay in ascending index.
-        order = np.argsort(keys, kind="stable")
-        keys = keys[order]
-        self.cell_keys, first = np.unique(keys, return_index=True)
-        self.starts = np.append(first, len(keys)).astype(np.int64)
-        self.cell_records = owners[order].astype(np.int32)
+        cells = int(np.prod(dims))
+        self.dense = cells <= DENSE_CELLS_PER_ENTRY * pairs + DENSE_CELLS_ALWAYS
+        if self.dense:
+            # Every cell has its slot: a query indexes it directly, the build is a counting sort.
+            self.cell_keys = np.zeros(0, np.int64)
+            self.starts, self.cell_records = _counting_sort(keys, owners, cells)
+        else:
+            # Occupied cells only, found by binary search.  Stable: within a cell, records
+            # stay in ascending index.
+            order = np.argsort(keys, kind="stable")
+            keys = keys[order]
+            self.cell_keys, first = np.unique(keys, return_index=True)
+            self.starts = np.append(first, len(keys)).astype(np.int64)
+            self.cell_records = owners[order].astype(np.int32)
         self.origin, self.cell_size, self.dims = lo, cell, dims
         self.build_seconds = time.perf_counter() - start
 
@@ -161,7 +196,7 @@ class IrradianceGrid:
         points, query_normals, epsilons = prepare_queries(points, query_normals, epsilons)
         out = empty_results(len(points))
         r = self.records
-        _query(self.cell_keys, self.starts, self.cell_records, self.origin, self.cell_size, self.dims, points,
+        _query(self.dense, self.cell_keys, self.starts, self.cell_records, self.origin, self.cell_size, self.dims, points,
                query_normals, epsilons, self.kappa, bool(use_gradients), r.positions, r.normals, r.irradiance,
                r.rotational_gradients, r.translational_gradients, r.weight_radii, *out)
         return out

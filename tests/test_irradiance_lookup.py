@@ -211,3 +211,18 @@ def test_uniform_records_interpolate_to_their_value_without_nan():
     points = np.column_stack([rng.uniform(0.1, 1.8, (3000, 2)), np.zeros(3000)]).astype(np.float32)
     e, w, _ = IrradianceGrid(records, 1.0).query(points, np.tile(UP, (3000, 1)), 0.0)
     assert np.all(w > 0) and np.allclose(e, 0.25, rtol=1e-6) and np.isfinite(e).all()
+
+
+def test_sparse_grid_table_equals_the_dense_one(monkeypatch):
+    import gibake.core.irradiance_grid as grid_module
+
+    rng = np.random.default_rng(9)
+    records = random_records(rng, 1000)
+    points, normals = random_queries(rng, 5000)
+    dense = IrradianceGrid(records, 1.0)
+    monkeypatch.setattr(grid_module, "DENSE_CELLS_PER_ENTRY", 0)
+    monkeypatch.setattr(grid_module, "DENSE_CELLS_ALWAYS", 0)
+    sparse = IrradianceGrid(records, 1.0)
+    assert dense.dense and not sparse.dense
+    assert all(np.array_equal(a, b) for a, b in zip(dense.query(points, normals, 0.0),
+                                                    sparse.query(points, normals, 0.0)))
