@@ -6,7 +6,7 @@ STAMP := $(VENV)/.installed
 SAMPLE ?= sample_blends/courtyard.blend
 BAKE_ARGS ?= --lighting ao --method brute --resolution 128 --samples 64
 
-.PHONY: bake test test-all bench extension setup clean
+.PHONY: bake test test-all bench bench-gi extension setup clean
 
 setup: $(STAMP)
 
@@ -32,8 +32,13 @@ test: $(STAMP)
 test-all: $(STAMP)
 	$(PY) -m pytest -q tests
 
+# AO, then full GI (bench/results/gi_reference/ caches the GI references between runs).
 bench: $(STAMP)
 	$(PY) -m gibake.bench.ao_bench --out bench/results
+	$(PY) -m gibake.bench.gi_bench --out bench/results
+
+bench-gi: $(STAMP)
+	$(PY) -m gibake.bench.gi_bench --out bench/results
 
 extension: $(STAMP)
 	$(PY) tools/build_extension.py
