@@ -1,12 +1,17 @@
-"""Direct light at texels by next-event estimation: light = E_direct / π.
+"""Direct light at texels by next-event estimation and MIS: light = E_direct / π.
 
 For every footprint ray of a texel (core.texel_rays), each light is sampled once and a
 shadow ray traced toward the sample: point and spot lights with a radius uniformly over
 the disk facing the receiver, the sun's disk uniformly in the cone it subtends, area
-lights uniformly over their area, and
-a uniform world through the texel's own cosine-distributed rays (its direct light is
-L · (unoccluded cosine-weighted fraction), unbounded).  The estimate per ray is the
-irradiance the sample would give, E = L · cos θ / pdf; a texel stores their mean over π,
+lights and emissive triangles uniformly over their area (triangles picked by power), an
+environment-texture world by its luminance (core.environment).  The texel's own
+cosine-distributed ray is the second strategy: where it finds an area light, an emitter
+or the sky, that light counts too, and the two are combined by multiple importance
+sampling with the power heuristic (Veach 1995), so neither the 1/d² tail of area samples
+next to an emitter's edge nor a small bright patch of sky turns into noise.  A uniform
+world is found by the cosine rays alone (its direct light is L · the unoccluded
+cosine-weighted fraction, exact for a constant sky).  The estimate per ray is the
+irradiance the samples give, E = Σ w · L · cos θ / pdf; a texel stores their mean over π,
 the convention of Cycles' Diffuse bake with Direct and no Color.
 
 Shading uses the shading normal (cos θ clamped at 0); a light direction below the
@@ -17,9 +22,11 @@ import math
 
 import numpy as np
 
+from .environment import environment_pdf, sample_environment
 from .lights import (
-    AreaLight, EmissiveTriangles, PointLight, SpotLight, SunLight, point_radiant_intensity, sample_area_light,
-    sample_emissive_triangles, sample_facing_disk, sample_sphere_cone, spot_attenuation,
+    AreaLight, EmissiveTriangles, PointLight, SpotLight, SunLight, as_world_light, intersect_area_light,
+    point_radiant_intensity, sample_area_light, sample_emissive_triangles, sample_facing_disk, sample_sphere_cone,
+    spot_attenuation,
 )
 from .texel_rays import TexelRays, run_items
 
@@ -30,11 +37,23 @@ SHADOW_SHORTEN = 1e-4
 UNBOUNDED = np.float32(1e30)
 
 
+def power_heuristic(pdf_taken, pdf_other):
+    """MIS weight (m,) of a sample drawn with pdf_taken against one other strategy of
+    pdf_other, one sample each (Veach's power heuristic, β = 2)."""
+    a = np.asarray(pdf_taken, dtype=np.float64) ** 2
+    b = np.asarray(pdf_other, dtype=np.float64) ** 2
+    with np.errstate(invalid="ignore", over="ignore"):
+        weight = a / (a + b)
+    return np.where(np.isfinite(a) & (a + b > 0.0), weight, np.where(np.isinf(a), 1.0, 0.0))
+
+
 def _light_sample(light, origins, rng):
     """One sample of `light` per origin.
 
     origins: (m, 3) float64.  Returns (directions (m, 3) unit, shadow lengths (m,),
-    irradiance at normal incidence before visibility and cos θ (m, 3)).
+    irradiance at normal incidence before visibility and cos θ (m, 3), and for lights that
+    cosine rays can hit (area lights, emitters) the sample's solid-angle pdf (m,), else
+    None).
     """
     m = len(origins)
     u1, u2 = rng.random(m), rng.random(m)
@@ -47,7 +66,7 @@ def _light_sample(light, origins, rng):
             directions, _, _ = sample_sphere_cone(axis, np.ones(m), sin_half, u1, u2)
         else:
             directions = np.array(axis)
-        return directions, np.full(m, UNBOUNDED), np.broadcast_to(light.strength, (m, 3))
+        return directions, np.full(m, UNBOUNDED), np.broadcast_to(light.strength, (m, 3)), None
     if isinstance(light, PointLight):
         centre = np.asarray(light.position, dtype=np.float64)
         intensity = point_radiant_intensity(light.power)
@@ -67,46 +86,63 @@ def _light_sample(light, origins, rng):
             irradiance = intensity[None, :] / np.maximum(lengths * lengths, 1e-30)[:, None]
         if isinstance(light, SpotLight):
             irradiance = irradiance * spot_attenuation(light, -directions)[:, None]
-        return directions, lengths, irradiance
+        return directions, lengths, irradiance, None
     if isinstance(light, EmissiveTriangles):
-        points, index = sample_emissive_triangles(light, rng.random(m), u1, u2)
+        points, index, w1, w2 = sample_emissive_triangles(light, rng.random(m), u1, u2)
         to_light = points - origins
         distance = np.linalg.norm(to_light, axis=1)
         directions = to_light / np.maximum(distance, 1e-30)[:, None]
         # Two-sided emitters; pdf per area = probability / area of the picked triangle.
         cos_light = np.abs(np.einsum("mk,mk->m", directions, light.normals[index]))
-        weight = cos_light * light.areas[index] / np.maximum(light.probabilities[index], 1e-300)
-        irradiance = light.radiance[index] * (weight / np.maximum(distance ** 2, 1e-30))[:, None]
-        return directions, distance, irradiance
+        squared = np.maximum(distance ** 2, 1e-30)
+        weight = cos_light / np.maximum(light.area_pdf(index), 1e-300)
+        irradiance = light.radiance_at(index, w1, w2) * (weight / squared)[:, None]
+        with np.errstate(divide="ignore"):
+            pdf = light.area_pdf(index) * squared / cos_light
+        return directions, distance, irradiance, pdf
     if isinstance(light, AreaLight):
         points = sample_area_light(light, u1, u2)
         to_light = points - origins
         distance = np.linalg.norm(to_light, axis=1)
         directions = to_light / np.maximum(distance, 1e-30)[:, None]
         cos_light = np.maximum(-(directions @ np.asarray(light.normal, dtype=np.float64)), 0.0)
-        irradiance = light.radiance[None, :] * (cos_light * light.area / np.maximum(distance ** 2, 1e-30))[:, None]
-        return directions, distance, irradiance
+        squared = np.maximum(distance ** 2, 1e-30)
+        irradiance = light.radiance[None, :] * (cos_light * light.area / squared)[:, None]
+        with np.errstate(divide="ignore"):
+            pdf = squared / (max(light.area, 1e-300) * cos_light)
+        return directions, distance, irradiance, pdf
     raise TypeError(f"unknown light type {type(light).__name__}")
 
 
-def irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocked=None):
+def irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocked=None, mis=False,
+                           environment=None):
     """Irradiance E from the lights, one sample of each per origin: (m, 3) float64.
 
     origins: (m, 3) float32 offset ray origins; shading, ground: (m, 3) float64 shading
     and geometric normals; blocked: optional (m,) bool, origins that receive nothing.
+    mis: weight the samples of area lights and emitters (and of `environment`, a
+    core.environment.EnvironmentMap also sampled here) by the power heuristic against a
+    cosine-distributed ray about `shading`; the caller then counts what such a ray finds
+    with HemisphereLight (weights of the two sum to one).  Without mis the light samples
+    carry everything and the caller must not count hits of cosine rays on emitters.
     """
     start = origins.astype(np.float64)
     total = np.zeros((len(origins), 3))
-    for light in lights:
-        to_light, length, irradiance = _light_sample(light, start, rng)
+    samplers = [(light, _light_sample) for light in lights]
+    if environment is not None:
+        samplers.append((environment, _environment_sample))
+    for light, sampler in samplers:
+        to_light, length, irradiance, pdf = sampler(light, start, rng)
         cosine = np.einsum("mk,mk->m", to_light, shading)
+        if mis and pdf is not None:
+            irradiance = irradiance * power_heuristic(pdf, np.maximum(cosine, 0.0) / math.pi)[:, None]
         lit = (cosine > 0.0) & (np.einsum("mk,mk->m", to_light, ground) > 0.0) & np.any(irradiance > 0.0, axis=1)
         if blocked is not None:
             lit &= ~blocked
         rows = np.flatnonzero(lit)
         if not len(rows):
             continue
-        if light.casts_shadow:
+        if getattr(light, "casts_shadow", True):
             shadow_length = (length[rows] * (1.0 - SHADOW_SHORTEN)).astype(np.float32)
             visible = ~tracer.occluded(origins[rows], to_light[rows].astype(np.float32), shadow_length,
                                        parallel=False)
@@ -115,32 +151,142 @@ def irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocke
     return total
 
 
-def direct_light_steps(tracer, surface, lights, world_radiance, samples: int, seed: int = 0, stream: int = 0,
+def _environment_sample(environment, origins, rng):
+    """One direction toward the environment per origin, by its luminance (as _light_sample)."""
+    m = len(origins)
+    directions, pdf = sample_environment(environment, rng.random(m), rng.random(m))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        irradiance = environment.radiance(directions) / pdf[:, None]
+    irradiance = np.where(pdf[:, None] > 0.0, irradiance, 0.0)
+    return directions, np.full(m, UNBOUNDED), irradiance, pdf
+
+
+class HemisphereLight:
+    """The light that cosine-distributed rays find: the world where they escape, area
+    lights and emissive triangles where they meet them, MIS-weighted against the light
+    samples of irradiance_from_lights(..., mis=True) (a uniform world, which is not light
+    sampled, counts in full).
+
+    lights: list of core.lights lights; world: core.lights.WorldLight or None.
+    """
+
+    def __init__(self, lights, world):
+        self.world = world
+        self.area_lights = [light for light in lights if isinstance(light, AreaLight) and np.any(light.power > 0)]
+        self.emitters = [light for light in lights
+                         if isinstance(light, EmissiveTriangles) and light.row_of_triangle is not None]
+        self.environment = None if world is None else world.environment
+
+    @property
+    def needs_closest_hit(self) -> bool:
+        """Whether rays must find what they hit (emitters, area lights behind geometry),
+        not only whether they escape."""
+        return bool(self.area_lights or self.emitters)
+
+    @property
+    def is_empty(self) -> bool:
+        return self.world is None and not self.needs_closest_hit
+
+    def incoming_radiance(self, origins, directions, cosine_pdf, triangle, distance, u, v):
+        """MIS-weighted radiance (m, 3) float64 arriving along rays.
+
+        origins, directions: (m, 3) float32 rays (unit directions); cosine_pdf: (m,) the
+        solid-angle pdf each direction was drawn with (cos θ / π); triangle, distance, u, v:
+        (m,) the rays' closest hits (Tracer.intersect; triangle −1 where they escaped).
+        """
+        radiance = np.zeros((len(triangle), 3))
+        escaped = np.flatnonzero(triangle < 0)
+        if self.world is not None and len(escaped):
+            sky = np.array(self.world.radiance_toward(directions[escaped]))
+            if self.environment is not None:
+                pdf = environment_pdf(self.environment, directions[escaped])
+                sky *= power_heuristic(cosine_pdf[escaped], pdf)[:, None]
+            radiance[escaped] += sky
+        for emitters in self.emitters:
+            rows = np.flatnonzero(triangle >= 0)
+            emitter_rows = emitters.row_of_triangle[triangle[rows]]
+            rows, emitter_rows = rows[emitter_rows >= 0], emitter_rows[emitter_rows >= 0]
+            if not len(rows):
+                continue
+            d = directions[rows].astype(np.float64)
+            cos_light = np.abs(np.einsum("mk,mk->m", d, emitters.normals[emitter_rows]))
+            with np.errstate(divide="ignore"):
+                pdf = emitters.area_pdf(emitter_rows) * distance[rows].astype(np.float64) ** 2 / cos_light
+            emitted = emitters.radiance_at(emitter_rows, u[rows].astype(np.float64), v[rows].astype(np.float64))
+            radiance[rows] += emitted * power_heuristic(cosine_pdf[rows], pdf)[:, None]
+        if self.area_lights:
+            start, d = origins.astype(np.float64), directions.astype(np.float64)
+            for light in self.area_lights:
+                along = intersect_area_light(light, start, d)
+                seen = np.isfinite(along)
+                if light.casts_shadow:
+                    seen &= (triangle < 0) | (along < distance)
+                rows = np.flatnonzero(seen)
+                if not len(rows):
+                    continue
+                cos_light = -(d[rows] @ np.asarray(light.normal, dtype=np.float64))
+                with np.errstate(divide="ignore"):
+                    pdf = along[rows] ** 2 / (max(light.area, 1e-300) * cos_light)
+                radiance[rows] += light.radiance[None, :] * power_heuristic(cosine_pdf[rows], pdf)[:, None]
+        return radiance
+
+    def along_rays(self, tracer, origins, directions, cosine_pdf, lengths=UNBOUNDED):
+        """Trace rays and return incoming_radiance for them: (m, 3) float64.
+
+        Rays with lengths < 0 (known blocked) get nothing.  Only escaping matters for a
+        world without emitters or area lights, so those trace occlusion rays only.
+        """
+        m = len(origins)
+        lengths = np.broadcast_to(np.asarray(lengths, dtype=np.float32), (m,))
+        live = np.flatnonzero(lengths > 0.0)
+        radiance = np.zeros((m, 3))
+        if not len(live) or self.is_empty:
+            return radiance
+        o, d = origins[live], directions[live]
+        if self.needs_closest_hit:
+            triangle, distance, u, v = tracer.intersect(o, d, UNBOUNDED, parallel=False)
+        else:
+            triangle = np.where(tracer.occluded(o, d, UNBOUNDED, parallel=False), 0, -1)
+            distance = u = v = None
+        radiance[live] = self.incoming_radiance(o, d, cosine_pdf[live], triangle, distance, u, v)
+        return radiance
+
+
+def direct_light_steps(tracer, surface, lights, world, samples: int, seed: int = 0, stream: int = 0,
                        contact_probe=None, should_stop=None):
     """Direct light per texel, as steps (fraction yielded); returns (k, 3) float32 E/π.
 
-    lights: list of core.lights lights; world_radiance: (3,) radiance of a uniform sky, or
-    None.  samples: footprint rays per texel, each sampling every light once.
+    lights: list of core.lights lights; world: core.lights.WorldLight, a (3,) radiance of a
+    uniform sky, or None.  samples: footprint rays per texel, each sampling every light
+    once and finding what its own cosine ray meets (MIS).
     """
     count = len(surface.positions)
     light_values = np.zeros((count, 3), dtype=np.float32)
-    world = None if world_radiance is None else np.asarray(world_radiance, dtype=np.float64)
-    if count == 0 or (not lights and (world is None or not world.any())):
+    world = as_world_light(world)
+    if count == 0 or (not lights and world is None):
         return light_values
     rays = TexelRays(surface, samples, seed, stream, contact_probe)
+    hemisphere = HemisphereLight(lights, world)
+    environment = None if world is None else world.environment
+    uniform_sky = world is not None and environment is None and not hemisphere.needs_closest_hit
 
     def bake_item(index):
         texels, origins, directions, lengths, rng, ray_normals = rays.item_rays(index, UNBOUNDED, with_normals=True)
         n = texels.stop - texels.start
         blocked_start = lengths < 0.0  # contact: no light reaches these footprint points
         total = np.zeros((n * samples, 3))
-        if world is not None and world.any():
+        shading = ray_normals.astype(np.float64)  # each footprint point's own shading normal
+        if uniform_sky:
             # Cosine-weighted rays: E/π of a uniform sky is L · the unoccluded fraction.
             open_sky = ~tracer.occluded(origins, directions, lengths, parallel=False)
-            total += open_sky[:, None] * (math.pi * world)[None, :]
-        shading = ray_normals.astype(np.float64)  # each footprint point's own shading normal
+            total += open_sky[:, None] * (math.pi * world.radiance)[None, :]
+        elif not hemisphere.is_empty:
+            # What the texel's own cosine ray finds: E = π L for pdf cos θ / π.
+            cosine_pdf = np.einsum("mk,mk->m", directions, shading) / math.pi
+            total += math.pi * hemisphere.along_rays(tracer, origins, directions, cosine_pdf, lengths)
         ground = np.repeat(surface.geometric_normals[texels], samples, axis=0).astype(np.float64)
-        total += irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocked_start)
+        total += irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocked_start, mis=True,
+                                        environment=environment)
         return (total.reshape(n, samples, 3).mean(axis=1) / math.pi).astype(np.float32)
 
     for fraction, results in run_items(tracer, rays, bake_item, should_stop, STEP_RAYS):

@@ -3,9 +3,11 @@
 The brute-force reference: from each footprint ray of a texel (core.texel_rays) a diffuse
 path is followed for up to `bounces` scatterings.  At every vertex the light that arrives
 there directly is estimated by sampling the lights (the same samplers as core.direct), and
-a uniform world is found by the continuing cosine-distributed ray escaping.  Emitters hit
-by a path add nothing (next-event estimation already counted them), so no light is
-counted twice.  The light reaching the texel straight from a source is direct, not here.
+the continuing cosine-distributed ray counts what it finds next: a uniform world where it
+escapes, and, weighted by MIS against those light samples (core.direct.HemisphereLight),
+an environment world, area lights and emitters.  The two weights of each light sum to
+one, so no light is counted twice.  The light reaching the texel straight from a source
+is direct, not here.
 
 A path's throughput is the product of the albedos of the vertices it scattered from
 (cosine sampling cancels the cosine and 1/π), so a vertex's contribution is
@@ -17,7 +19,8 @@ import math
 
 import numpy as np
 
-from .direct import UNBOUNDED, irradiance_from_lights
+from .direct import UNBOUNDED, HemisphereLight, irradiance_from_lights
+from .lights import as_world_light
 from .ray_offset import offset_ray_origin
 from .sampling import orthonormal_basis, sample_cosine_hemisphere
 from .texel_rays import TexelRays, run_items
@@ -41,20 +44,22 @@ def _hit_frames(geometry, triangle, u, v, directions):
     return points.astype(np.float32), (ground * facing).astype(np.float32), shading * facing
 
 
-def indirect_light_steps(tracer, geometry, surface, lights, world_radiance, samples: int, bounces: int,
+def indirect_light_steps(tracer, geometry, surface, lights, world, samples: int, bounces: int,
                          seed: int = 0, stream: int = 0, contact_probe=None, should_stop=None):
     """Indirect light per texel, as steps (fraction yielded); returns (k, 3) float32 E/π.
 
     geometry: the SceneGeometry the tracer was built from (albedos, normals of hits).
+    world: core.lights.WorldLight, a (3,) uniform sky radiance, or None.
     bounces: scatterings a path may take (Cycles' diffuse bounce limit); 0 gives zeros.
     """
     count = len(surface.positions)
     values = np.zeros((count, 3), dtype=np.float32)
-    world = None if world_radiance is None else np.asarray(world_radiance, dtype=np.float64)
-    has_world = world is not None and bool(world.any())
+    world = as_world_light(world)
+    has_world = world is not None
     if count == 0 or bounces < 1 or (not lights and not has_world):
         return values
-    albedo = geometry.triangle_albedo.astype(np.float64)
+    environment = None if world is None else world.environment
+    hemisphere = HemisphereLight(lights, world)
     rays = TexelRays(surface, samples, seed, stream + 7919, contact_probe)
 
     def bake_item(index):
@@ -64,36 +69,39 @@ def indirect_light_steps(tracer, geometry, surface, lights, world_radiance, samp
         alive = np.flatnonzero(lengths > 0.0)  # rays starting on another object carry nothing
         throughput = np.ones((len(alive), 3))
         ray_o, ray_d = origins[alive], directions[alive]
+        ray_pdf = None  # cosine pdf of each ray's direction about the vertex it left
         for bounce in range(1, bounces + 1):
-            triangle, _, u, v = tracer.intersect(ray_o, ray_d, UNBOUNDED, parallel=False)
+            triangle, distance, u, v = tracer.intersect(ray_o, ray_d, UNBOUNDED, parallel=False)
             hit = triangle >= 0
-            if bounce > 1 and has_world:
-                escaped = ~hit
-                total[alive[escaped]] += throughput[escaped] * world
+            if bounce > 1:
+                # The sky, and (MIS-weighted) the emitters and area lights the ray found.
+                total[alive] += throughput * hemisphere.incoming_radiance(ray_o, ray_d, ray_pdf, triangle, distance,
+                                                                          u, v)
             alive, throughput, ray_d = alive[hit], throughput[hit], ray_d[hit]
             if not len(alive):
                 break
             points, ground, shading = _hit_frames(geometry, triangle[hit], u[hit], v[hit], ray_d)
-            throughput = throughput * albedo[triangle[hit]]
-            if lights:
+            throughput = throughput * geometry.albedo_at(triangle[hit], u[hit], v[hit])
+            if lights or environment is not None:
                 origins = offset_ray_origin(points, ground)
-                light = irradiance_from_lights(tracer, lights, origins, shading, ground.astype(np.float64), rng)
+                light = irradiance_from_lights(tracer, lights, origins, shading, ground.astype(np.float64), rng,
+                                               mis=True, environment=environment)
                 total[alive] += throughput * light / math.pi
             # Continue with a cosine-distributed direction about the hit's shading normal.
             local = sample_cosine_hemisphere(rng.random(len(alive)), rng.random(len(alive)))
             t, b = orthonormal_basis(shading.astype(np.float32))
             ray_d = (local[:, 0:1] * t + local[:, 1:2] * b + local[:, 2:3] * shading).astype(np.float32)
+            ray_pdf = np.einsum("mk,mk->m", ray_d, shading) / math.pi
             above = np.einsum("mk,mk->m", ray_d, ground) > 0.0
-            alive, throughput, ray_d = alive[above], throughput[above], ray_d[above]
+            alive, throughput, ray_d, ray_pdf = alive[above], throughput[above], ray_d[above], ray_pdf[above]
             ray_o = offset_ray_origin(points[above], ground[above])
             if not len(alive):
                 break
         else:
-            # The last vertex's continuing ray only looks for the sky: world light that
-            # scattered `bounces` times.
-            if has_world and len(alive):
-                open_sky = ~tracer.occluded(ray_o, ray_d, UNBOUNDED, parallel=False)
-                total[alive[open_sky]] += throughput[open_sky] * world
+            # The last vertex's continuing ray only looks for light (the sky, and MIS's
+            # share of emitters and area lights): light that scattered `bounces` times.
+            if len(alive):
+                total[alive] += throughput * hemisphere.along_rays(tracer, ray_o, ray_d, ray_pdf)
         return total.reshape(n, samples, 3).mean(axis=1).astype(np.float32)
 
     for fraction, results in run_items(tracer, rays, bake_item, should_stop, STEP_RAYS):

@@ -14,7 +14,8 @@ Cycles bake of the same file agree (tests/test_cycles_direct.py bakes both):
   diameter `angle`.
 * area of power P [W] and area A (square, rectangle, disk, ellipse): radiance P / (π A),
   one-sided, emitting along the light's local −Z (so it emits exactly P watts).
-* world of colour C and strength k: a uniform sky of radiance C·k.
+* world of colour C and strength k: a uniform sky of radiance C·k; an environment
+  texture gives radiance by direction (core.environment).
 * emissive materials (Emission colour × strength): their triangles emit that radiance
   from both sides, as Cycles' mesh lights do.
 
@@ -90,7 +91,11 @@ class EmissiveTriangles:
     """Every emitting triangle of the scene, sampled as one light.
 
     corners: (m, 3, 3) float64 scene-space positions; normals: (m, 3) unit;
-    radiance: (m, 3) emitted radiance; areas: (m,).
+    radiance: (m, 3) emitted radiance (for a textured emitter its mean over the triangle,
+    which only sets how often it is picked); areas: (m,).  scene_triangles: (m,) int the
+    rows' scene triangle indices, and geometry the SceneGeometry they belong to (for
+    textured emission, core.geometry.SceneGeometry.emission_at, and for cosine rays that
+    hit an emitter); both None for a bare set of triangles.
     """
 
     name: str
@@ -98,6 +103,8 @@ class EmissiveTriangles:
     normals: np.ndarray
     radiance: np.ndarray
     casts_shadow: bool = True
+    scene_triangles: np.ndarray = None
+    geometry: object = None
 
     def __post_init__(self):
         edges = np.cross(self.corners[:, 1] - self.corners[:, 0], self.corners[:, 2] - self.corners[:, 0])
@@ -107,10 +114,26 @@ class EmissiveTriangles:
         power = self.areas * self.radiance.mean(axis=1)
         self.cdf = np.cumsum(power) / max(power.sum(), 1e-300)
         self.probabilities = power / max(power.sum(), 1e-300)
+        # Scene triangle → row, for cosine rays that hit an emitter (MIS); −1: not emitting.
+        self.row_of_triangle = None
+        if self.scene_triangles is not None and self.geometry is not None:
+            self.row_of_triangle = np.full(self.geometry.triangle_count, -1, dtype=np.int64)
+            self.row_of_triangle[self.scene_triangles] = np.arange(len(self.scene_triangles))
 
     @property
     def power(self):
         return (self.areas[:, None] * self.radiance).sum(axis=0) * math.pi
+
+    def radiance_at(self, rows, w1, w2):
+        """Emitted radiance at points of rows (m,) with barycentric weights w1, w2 (m,) of
+        corners 1 and 2: (m, 3) float64."""
+        if self.geometry is None or not self.geometry.has_emission_textures:
+            return self.radiance[rows]
+        return self.geometry.emission_at(self.scene_triangles[rows], w1, w2)
+
+    def area_pdf(self, rows):
+        """Area pdf (m,) of sample_emissive_triangles at points of rows (m,)."""
+        return self.probabilities[rows] / np.maximum(self.areas[rows], 1e-300)
 
     @classmethod
     def from_geometry(cls, geometry):
@@ -120,26 +143,56 @@ class EmissiveTriangles:
             return None
         rows = np.flatnonzero(np.any(emission > 0, axis=1))
         corners = geometry.vertices[geometry.triangles[rows]].astype(np.float64)
+        radiance = geometry.mean_triangle_emission(rows)
         return cls("emission", corners, geometry.geometric_normals[rows].astype(np.float64),
-                   emission[rows].astype(np.float64))
+                   radiance, scene_triangles=rows, geometry=geometry)
 
 
 def sample_emissive_triangles(light: EmissiveTriangles, u0, u1, u2):
-    """Points on emitting triangles, triangles chosen by power: (points (m, 3), triangle
-    indices (m,)).  u0 picks the triangle, u1, u2 the point (uniform by area)."""
+    """Points on emitting triangles, triangles chosen by power: (points (m, 3), rows (m,),
+    barycentric weights of corners 1 and 2 (m,), (m,)).  u0 picks the triangle, u1, u2 the
+    point (uniform by area)."""
     index = np.minimum(np.searchsorted(light.cdf, u0, side="right"), len(light.cdf) - 1)
     root = np.sqrt(u1)
     b0, b1 = 1.0 - root, u2 * root
+    b2 = 1.0 - b0 - b1
     c = light.corners[index]
-    points = c[:, 0] * b0[:, None] + c[:, 1] * b1[:, None] + c[:, 2] * (1.0 - b0 - b1)[:, None]
-    return points, index
+    points = c[:, 0] * b0[:, None] + c[:, 1] * b1[:, None] + c[:, 2] * b2[:, None]
+    return points, index, b1, b2
 
 
 @dataclass
 class WorldLight:
-    """A uniform sky: radiance (3,) = colour × strength."""
+    """The world: a uniform sky of radiance (3,) = colour × strength, or, with an
+    `environment` (core.environment.EnvironmentMap), radiance by direction; `radiance` is
+    then the environment's mean over the sphere (what reports and `is_dark` read)."""
 
     radiance: np.ndarray
+    environment: object = None
+
+    @classmethod
+    def from_environment(cls, environment):
+        return cls(np.asarray(environment.mean_radiance, dtype=np.float64), environment)
+
+    @property
+    def is_black(self) -> bool:
+        return not np.any(np.asarray(self.radiance) > 0)
+
+    def radiance_toward(self, directions):
+        """Radiance arriving from directions (m, 3): (m, 3) float64."""
+        if self.environment is None:
+            return np.broadcast_to(np.asarray(self.radiance, dtype=np.float64), (len(directions), 3))
+        return self.environment.radiance(directions)
+
+
+def as_world_light(world):
+    """A WorldLight, or None for no world or a black one; accepts None, a (3,) radiance of a
+    uniform sky (the estimators' older argument) or a WorldLight."""
+    if world is None:
+        return None
+    if not isinstance(world, WorldLight):
+        world = WorldLight(np.asarray(world, dtype=np.float64))
+    return None if world.is_black else world
 
 
 def point_radiant_intensity(power):
@@ -214,3 +267,27 @@ def sample_area_light(light: AreaLight, u1, u2):
     else:
         a, b = 2.0 * u1 - 1.0, 2.0 * u2 - 1.0
     return light.centre + a[..., None] * light.axis_u + b[..., None] * light.axis_v
+
+
+def intersect_area_light(light: AreaLight, origins, directions):
+    """Where rays meet the emitting (front) side of an area light: distances (m,) float64,
+    inf where they miss it (behind the light, outside its shape, or travelling away).
+
+    origins, directions: (m, 3) float64, directions unit.  Area lights are not geometry in
+    the tracer, so the cosine rays of MIS find them here.
+    """
+    normal = np.asarray(light.normal, dtype=np.float64)
+    facing = directions @ normal  # < 0: the ray travels against the emission, toward the front
+    offset = np.asarray(light.centre, dtype=np.float64) - origins
+    with np.errstate(divide="ignore", invalid="ignore"):
+        distance = np.where(facing < 0.0, (offset @ normal) / facing, np.inf)
+    distance = np.where(distance > 0.0, distance, np.inf)
+    finite = np.isfinite(distance)
+    local = origins + directions * np.where(finite, distance, 0.0)[:, None] - light.centre
+    a = local @ light.axis_u / max(float(light.axis_u @ light.axis_u), 1e-300)
+    b = local @ light.axis_v / max(float(light.axis_v @ light.axis_v), 1e-300)
+    if light.shape in ("DISK", "ELLIPSE"):
+        inside = a * a + b * b <= 1.0
+    else:
+        inside = (np.abs(a) <= 1.0) & (np.abs(b) <= 1.0)
+    return np.where(finite & inside, distance, np.inf)

@@ -25,12 +25,20 @@ def srgb_to_linear(values):
 
 @dataclass
 class ImageTexture:
-    """pixels: (h, w, 3) float32 linear RGB, row 0 = v 0; interpolation 'Linear' or
-    'Closest' (Cycles' Cubic and Smart are read as Linear by the exporter, and reported)."""
+    """pixels: (h, w, 3) float32, row 0 = v 0, linear RGB, or with `srgb_encoded` the
+    sRGB-encoded values of a byte image; interpolation 'Linear' or 'Closest' (Cycles'
+    Cubic and Smart are read as Linear by the exporter, and reported).
+
+    Cycles keeps a byte sRGB image as bytes and decodes after filtering
+    (NODE_IMAGE_COMPRESS_AS_SRGB), so between two pixels it blends the encoded values;
+    `lookup` does the same (measured: decoding first made a striped emitter 4 % too bright
+    against Cycles).
+    """
 
     name: str
     pixels: np.ndarray
     interpolation: str = "Linear"
+    srgb_encoded: bool = False
 
     def __post_init__(self):
         self.pixels = np.ascontiguousarray(self.pixels, dtype=np.float32).reshape(
@@ -38,8 +46,9 @@ class ImageTexture:
 
     @property
     def mean(self):
-        """(3,) float64 mean pixel (the texture's average over its UV square)."""
-        return self.pixels.reshape(-1, 3).mean(axis=0, dtype=np.float64)
+        """(3,) float64 mean linear pixel (the texture's average over its UV square)."""
+        linear = srgb_to_linear(self.pixels) if self.srgb_encoded else self.pixels
+        return linear.reshape(-1, 3).mean(axis=0, dtype=np.float64)
 
     def lookup(self, uv):
         """Colour at texture coordinates uv (m, 2) float (any range: repeat): (m, 3) float64."""
@@ -48,7 +57,7 @@ class ImageTexture:
         if self.interpolation == "Closest":
             ix = np.floor(uv[:, 0] * width).astype(np.int64) % width
             iy = np.floor(uv[:, 1] * height).astype(np.int64) % height
-            return self.pixels[iy, ix].astype(np.float64)
+            return self._decoded(self.pixels[iy, ix])
         x = uv[:, 0] * width - 0.5
         y = uv[:, 1] * height - 0.5
         x0, y0 = np.floor(x), np.floor(y)
@@ -59,7 +68,11 @@ class ImageTexture:
         p = self.pixels
         bottom = p[iy0, ix0] * (1.0 - tx) + p[iy0, ix1] * tx
         top = p[iy1, ix0] * (1.0 - tx) + p[iy1, ix1] * tx
-        return bottom * (1.0 - ty) + top * ty
+        return self._decoded(bottom * (1.0 - ty) + top * ty)
+
+    def _decoded(self, values):
+        values = np.asarray(values, dtype=np.float64)
+        return srgb_to_linear(values).astype(np.float64) if self.srgb_encoded else values
 
 
 def lookup_by_triangle(textures, texture_index, corner_uvs, triangle, u, v, base):
