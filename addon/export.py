@@ -10,6 +10,7 @@ import numpy as np
 
 from ..core.errors import BakeInputError
 from ..core.geometry import MeshInstance
+from .export_textures import TextureReader
 
 GIBAKE_UV_NAME = "GIBake"
 # Object types whose evaluated geometry can occlude (converted to a mesh for tracing).
@@ -72,80 +73,200 @@ def _input_is_driven(material, node, socket):
     return original is not None if replaced else socket.is_linked
 
 
-def material_emission(material, log=None):
-    """Emitted radiance (3,) of a material: the Emission colour × strength of a Principled
-    BSDF, or an Emission shader's colour × strength, feeding the material output.
-    Emission driven by nodes (textures) cannot be evaluated yet: reported, inputs' own
-    values used.  None or a material without nodes emits nothing."""
+def _driving_image_node(material, node, socket):
+    """The Image Texture node whose Color output drives `socket` directly (as it was
+    before a gibake hook), or None."""
+    from .materials import replaced_link
+
+    original, replaced = replaced_link(material, node.name, socket.identifier)
+    if replaced:
+        source = material.node_tree.nodes.get(original) if original else None
+        from_socket = None
+    elif socket.is_linked:
+        link = socket.links[0]
+        source, from_socket = link.from_node, link.from_socket
+    else:
+        return None
+    if source is None or source.type != "TEX_IMAGE" or source.image is None:
+        return None
+    if from_socket is not None and from_socket.name != "Color":
+        return None
+    return source
+
+
+def _texture_uv_map(material, image_node, log):
+    """The UV map an Image Texture node reads: a UV Map node's map, or None for the
+    render-active map (an unlinked Vector, or Texture Coordinate › UV).  Other vector
+    inputs (mappings, object or generated coordinates) are reported and read as None."""
+    vector = image_node.inputs["Vector"]
+    if not vector.is_linked:
+        return None
+    link = vector.links[0]
+    source = link.from_node
+    if source.type == "UVMAP":
+        return source.uv_map or None
+    if source.type == "TEX_COORD" and link.from_socket.name == "UV":
+        return None
+    if log is not None:
+        log.warning(f"material '{material.name}': image '{image_node.image.name}' is placed by a "
+                    f"{source.type.lower()} node, which gibake cannot evaluate; using the active render UV map")
+    return None
+
+
+def _texture_source(material, node, socket, textures, log, what):
+    """(ImageTexture, UV map name or None) when `socket` is driven by an image texture gibake
+    reads, else None (driven by other nodes: reported, the input's own value used)."""
+    image_node = _driving_image_node(material, node, socket) if textures is not None else None
+    if image_node is not None:
+        if image_node.projection != "FLAT" and log is not None:
+            log.warning(f"material '{material.name}': image '{image_node.image.name}' uses {image_node.projection} "
+                        "projection; gibake reads it flat at the UVs")
+        if image_node.extension != "REPEAT" and log is not None:
+            log.warning(f"material '{material.name}': image '{image_node.image.name}' extension "
+                        f"{image_node.extension} is read as Repeat")
+        texture = textures.read(image_node.image, image_node.interpolation, f"material '{material.name}'")
+        if texture is not None:
+            return texture, _texture_uv_map(material, image_node, log)
+    if _input_is_driven(material, node, socket) and log is not None:
+        log.warning(f"material '{material.name}': its {what} is driven by nodes, which gibake cannot "
+                    "evaluate yet; using the input's own value")
+    return None
+
+
+def material_emission_source(material, textures=None, log=None):
+    """Emission of a material: (radiance or multiplier (3,), texture source or None).
+
+    The Emission colour × strength of a Principled BSDF, or an Emission shader's colour ×
+    strength, feeding the material output; an Emission colour driven directly by an Image
+    Texture (textures: a TextureReader) gives (strength × (1, 1, 1), (ImageTexture, UV
+    map)).  Other nodes driving it are reported and the inputs' own values used."""
     zero = np.zeros(3)
     if material is None or not material.use_nodes or material.node_tree is None:
-        return zero
+        return zero, None
     shader = _surface_shader(material)
     if shader is None:
-        return zero
+        return zero, None
     if shader.type == "BSDF_PRINCIPLED":
         colour, strength = shader.inputs["Emission Color"], shader.inputs["Emission Strength"]
     elif shader.type == "EMISSION":
         colour, strength = shader.inputs["Color"], shader.inputs["Strength"]
     else:
-        return zero
-    driven = _input_is_driven(material, shader, colour) or _input_is_driven(material, shader, strength)
-    if driven and log is not None:
-        log.warning(f"material '{material.name}': its emission is driven by nodes, which gibake cannot "
-                    "evaluate yet; using the inputs' own values")
-    return np.array(colour.default_value[:3], dtype=np.float64) * float(strength.default_value)
+        return zero, None
+    if _input_is_driven(material, shader, strength) and log is not None:
+        log.warning(f"material '{material.name}': its emission strength is driven by nodes, which gibake "
+                    "cannot evaluate yet; using the input's own value")
+    power = float(strength.default_value)
+    if power == 0.0:
+        return zero, None
+    source = _texture_source(material, shader, colour, textures, log, "emission colour")
+    if source is not None:
+        return np.full(3, power), source
+    return np.array(colour.default_value[:3], dtype=np.float64) * power, None
+
+
+def material_emission(material, log=None):
+    """Emitted radiance (3,) of a material with constant inputs (material_emission_source
+    without textures: node-driven colours are reported and the inputs' values used)."""
+    return material_emission_source(material, None, log)[0]
 
 
 # Cycles' surface for an object without material: a diffuse grey of 0.8.
 DEFAULT_ALBEDO = (0.8, 0.8, 0.8)
 
 
-def material_albedo(material, log=None):
-    """Diffuse albedo (3,) of a material: a Principled BSDF's Base Color or a Diffuse BSDF's
-    Color feeding the output.  A colour driven by nodes (an image texture) cannot be
-    evaluated yet: reported, and the input's own value used.  A material gibake cannot read
-    at all (other shaders) is reported and taken as the default grey."""
+def material_albedo_source(material, textures=None, log=None):
+    """Diffuse albedo of a material: (albedo or multiplier (3,), texture source or None).
+
+    A Principled BSDF's Base Color or a Diffuse BSDF's Color feeding the output; driven
+    directly by an Image Texture (textures: a TextureReader): ((1, 1, 1), (ImageTexture,
+    UV map)).  Driven by other nodes: reported, and the input's own value used.  A material
+    gibake cannot read at all (other shaders) is reported and taken as the default grey."""
     if material is None:
-        return np.array(DEFAULT_ALBEDO)
+        return np.array(DEFAULT_ALBEDO), None
     if not material.use_nodes or material.node_tree is None:
-        return np.array(material.diffuse_color[:3], dtype=np.float64)
+        return np.array(material.diffuse_color[:3], dtype=np.float64), None
     shader = _surface_shader(material)
     if shader is None:
-        return np.zeros(3)  # Cycles renders a surface without shader black
+        return np.zeros(3), None  # Cycles renders a surface without shader black
     if shader.type == "EMISSION":
-        return np.zeros(3)
+        return np.zeros(3), None
     if shader.type not in ("BSDF_PRINCIPLED", "BSDF_DIFFUSE"):
         if log is not None:
             log.warning(f"material '{material.name}': a {shader.type.lower()} shader cannot be evaluated; "
                         f"using a diffuse albedo of {DEFAULT_ALBEDO[0]}")
-        return np.array(DEFAULT_ALBEDO)
+        return np.array(DEFAULT_ALBEDO), None
     colour = shader.inputs["Base Color" if shader.type == "BSDF_PRINCIPLED" else "Color"]
-    if _input_is_driven(material, shader, colour) and log is not None:
-        log.warning(f"material '{material.name}': its base colour is driven by nodes, which gibake cannot "
-                    "evaluate yet; using the input's own value")
-    return np.array(colour.default_value[:3], dtype=np.float64)
+    source = _texture_source(material, shader, colour, textures, log, "base colour")
+    if source is not None:
+        return np.ones(3), source
+    return np.array(colour.default_value[:3], dtype=np.float64), None
+
+
+def material_albedo(material, log=None):
+    """Diffuse albedo (3,) of a material with constant inputs (material_albedo_source
+    without textures: an image-driven colour is reported and the input's value used)."""
+    return material_albedo_source(material, None, log)[0]
+
+
+def _material_indices(mesh):
+    material_index = np.empty(len(mesh.loop_triangles), dtype=np.int32)
+    mesh.loop_triangles.foreach_get("material_index", material_index)
+    return material_index
 
 
 def _per_triangle(mesh, values):
     """Expand one value per material slot to one per loop triangle: (t, 3) float32."""
-    material_index = np.empty(len(mesh.loop_triangles), dtype=np.int32)
-    mesh.loop_triangles.foreach_get("material_index", material_index)
     table = np.array(values, dtype=np.float32).reshape(-1, 3)
-    return table[np.clip(material_index, 0, len(table) - 1)]
+    return table[np.clip(_material_indices(mesh), 0, len(table) - 1)]
 
 
-def _triangle_albedo(obj, mesh, log):
-    """(t, 3) float32 diffuse albedo per loop triangle."""
-    albedos = [material_albedo(slot.material, log) for slot in obj.material_slots] or [np.array(DEFAULT_ALBEDO)]
-    return _per_triangle(mesh, albedos)
+def _triangle_surfaces(obj, mesh, triangle_loops, textures, log):
+    """The MeshInstance fields of an object's materials: per-triangle albedo and emission
+    (t, 3) float32 (emission None when nothing emits), their texture indices (t,) int32
+    into `textures` (None when untextured), and the texture UVs per corner (t, 3, 2)."""
+    materials = [slot.material for slot in obj.material_slots] or [None]
+    albedo_sources = [material_albedo_source(m, textures, log) for m in materials]
+    emission_sources = [material_emission_source(m, textures, log) for m in materials]
+    slot = np.clip(_material_indices(mesh), 0, len(materials) - 1)
+    fields = {"triangle_albedo": _per_triangle(mesh, [value for value, _ in albedo_sources]),
+              "triangle_emission": None}
+    if any(value.any() for value, _ in emission_sources):
+        fields["triangle_emission"] = _per_triangle(mesh, [value for value, _ in emission_sources])
+    used_textures, uv_maps = [], []
 
+    def texture_indices(sources):
+        table = []
+        for _, source in sources:
+            if source is None:
+                table.append(-1)
+                continue
+            texture, uv_map = source
+            number = next((i for i, known in enumerate(used_textures) if known is texture), None)
+            if number is None:
+                number = len(used_textures)
+                used_textures.append(texture)
+            uv_maps.append(uv_map)
+            table.append(number)
+        return None if all(i < 0 for i in table) else np.array(table, dtype=np.int32)[slot]
 
-def _triangle_emission(obj, mesh, log):
-    """(t, 3) float32 emitted radiance per loop triangle, or None when nothing emits."""
-    emissions = [material_emission(slot.material, log) for slot in obj.material_slots]
-    if not any(e.any() for e in emissions):
-        return None
-    return _per_triangle(mesh, emissions)
+    fields["triangle_albedo_texture"] = texture_indices(albedo_sources)
+    fields["triangle_emission_texture"] = texture_indices(emission_sources) if fields["triangle_emission"] is not None \
+        else None
+    fields["textures"] = used_textures
+    if used_textures:
+        active = next((layer.name for layer in mesh.uv_layers if layer.active_render), None)
+        names = [name or active for name in uv_maps]
+        if len(set(names)) > 1 and log is not None:
+            log.warning(f"object '{obj.name}': its textures use different UV maps ({', '.join(sorted(map(str, set(names))))}); "
+                        f"gibake reads them all at '{names[0]}'")
+        loop_uvs = _loop_uvs(mesh, names[0]) if names[0] else None
+        if loop_uvs is None:
+            if log is not None:
+                log.warning(f"object '{obj.name}': it has no UV map '{names[0]}' for its textures; "
+                            "they are read at UV (0, 0)")
+            loop_uvs = np.zeros((len(mesh.loops), 2), np.float32)
+        fields["corner_texture_uvs"] = loop_uvs[triangle_loops]
+    return fields
 
 
 def _loop_uvs(mesh, uv_name):
@@ -234,6 +355,7 @@ def export_scene(context, targets, uv_map=None, force_unwrap=False, log=None):
     found = {}
     instances = []
     local_cache = {}
+    textures = TextureReader(log)
     for inst in depsgraph.object_instances:
         obj = inst.object
         if obj.type not in GEOMETRY_TYPES:
@@ -256,8 +378,7 @@ def export_scene(context, targets, uv_map=None, force_unwrap=False, log=None):
             if mesh is None:
                 continue
             positions, triangles, loops, corner_normals = _mesh_arrays(mesh)
-            emission = _triangle_emission(obj, mesh, log)
-            albedo = _triangle_albedo(obj, mesh, log)
+            surfaces = _triangle_surfaces(obj, mesh, loops, textures, log)
             corner_uvs = None
             uv_name = None
             if is_target:
@@ -279,10 +400,10 @@ def export_scene(context, targets, uv_map=None, force_unwrap=False, log=None):
                 loop_count = len(mesh.loops)
             if temporary:
                 obj.to_mesh_clear()
-            cached = (positions, triangles, corner_normals, emission, albedo)
+            cached = (positions, triangles, corner_normals, surfaces)
             if not is_target:
                 local_cache[key] = cached
-        positions, triangles, corner_normals, emission, albedo = cached
+        positions, triangles, corner_normals, surfaces = cached
         if len(triangles) == 0:
             continue
         index = len(instances)
@@ -294,8 +415,7 @@ def export_scene(context, targets, uv_map=None, force_unwrap=False, log=None):
             matrix_world=_matrix(inst.matrix_world),
             corner_uvs=corner_uvs if is_target else None,
             is_target=is_target,
-            triangle_emission=emission,
-            triangle_albedo=albedo,
+            **surfaces,
         ))
         if is_target:
             found[original.name] = ExportedTarget(original, index, uv_name, loops, loop_count)

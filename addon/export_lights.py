@@ -6,6 +6,8 @@ conversion to radiance lives in core.lights, next to the formulas that use it.
 
 import numpy as np
 
+from ..core.environment import EnvironmentMap
+from ..core.textures import srgb_to_linear
 from ..core.lights import AreaLight, PointLight, SpotLight, SunLight, WorldLight
 
 
@@ -58,10 +60,13 @@ def export_lights(depsgraph, origin_shift, log):
 
 
 def export_world(scene, log):
-    """The world as a uniform sky (colour × strength), or None for a black or missing world.
+    """The world as a core.lights.WorldLight, or None for a black or missing world.
 
-    A world whose Background colour is driven by nodes (an environment texture) cannot be
-    evaluated yet: it is reported, and its Background colour input's own value is used.
+    A Background node's colour × strength is a uniform sky; a colour driven by an
+    Environment Texture node (equirectangular, default or Texture Coordinate › Generated
+    vector) is that image × strength.  Anything else driving the colour (other nodes, a
+    Mapping node, mirror-ball projection) or the strength is reported, and the Background
+    colour input's own value (or, for a mapped environment, the unmapped image) is used.
     """
     world = scene.world
     if world is None:
@@ -80,8 +85,41 @@ def export_world(scene, log):
                     "only a Background node is understood, the world is treated as black")
         return None
     colour, strength = background.inputs["Color"], background.inputs["Strength"]
-    if colour.is_linked or strength.is_linked:
-        log.warning(f"world '{world.name}': its Background colour or strength is driven by nodes, "
-                    "which gibake cannot evaluate yet; using the inputs' own values")
-    radiance = np.array(colour.default_value[:3], dtype=np.float64) * float(strength.default_value)
+    if strength.is_linked:
+        log.warning(f"world '{world.name}': its Background strength is driven by nodes, which gibake cannot "
+                    "evaluate yet; using the input's own value")
+    scale = float(strength.default_value)
+    if colour.is_linked:
+        environment = _environment_map(world, colour.links[0], scale, log)
+        if environment is not None:
+            return None if not scale or not np.any(environment.mean_radiance > 0) \
+                else WorldLight.from_environment(environment)
+        log.warning(f"world '{world.name}': its Background colour is driven by nodes, which gibake cannot "
+                    "evaluate yet; using the input's own value")
+    radiance = np.array(colour.default_value[:3], dtype=np.float64) * scale
     return WorldLight(radiance) if radiance.any() else None
+
+
+def _environment_map(world, link, scale, log):
+    """An EnvironmentMap of the Environment Texture node on `link` × scale, or None."""
+    node = link.from_node
+    if node.type != "TEX_ENVIRONMENT" or node.image is None or link.from_socket.name != "Color":
+        return None
+    where = f"world '{world.name}'"
+    if node.projection != "EQUIRECTANGULAR":
+        log.warning(f"{where}: environment projection {node.projection} is not supported, only equirectangular")
+        return None
+    vector = node.inputs["Vector"]
+    if vector.is_linked:
+        source = vector.links[0]
+        generated = source.from_node.type == "TEX_COORD" and source.from_socket.name == "Generated"
+        if not generated:
+            log.warning(f"{where}: the environment's vector comes from a {source.from_node.type.lower()} node "
+                        "(a mapping or rotation), which gibake cannot evaluate yet; the image is read unmapped")
+    from .export_textures import TextureReader
+
+    texture = TextureReader(log).read(node.image, node.interpolation, where)
+    if texture is None:
+        return None
+    pixels = srgb_to_linear(texture.pixels) if texture.srgb_encoded else texture.pixels
+    return EnvironmentMap(pixels * np.float32(scale), texture.interpolation, node.image.name)
