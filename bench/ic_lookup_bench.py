@@ -58,12 +58,12 @@ def room_records(rng, count):
     return records, r_min
 
 
-def timed(func, *args, repeat=3):
+def timed(func, *args, repeat=3, clock=time.perf_counter):
     best = np.inf
     for _ in range(repeat):
-        start = time.perf_counter()
+        start = clock()
         out = func(*args)
-        best = min(best, time.perf_counter() - start)
+        best = min(best, clock() - start)
     return best, out
 
 

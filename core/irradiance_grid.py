@@ -23,8 +23,12 @@ from numba import njit, prange
 from .irradiance_records import IrradianceRecords
 from .irradiance_weights import accumulate, empty_results, influence_radii, prepare_queries, record_weight
 
-# Measured in bench/ic_lookup_bench.py (fastest of 0.5–4 on 2k–50k records).
-GRID_CELL_FACTOR = 1.0
+# Measured on bench/ic_lookup_bench.py's room (1M texel-ordered queries, one thread, CPU
+# time): factor 1.0 / 1.5 / 2.0 / 3.0 → 0.21 / 0.23 / 0.26 / 0.31 µs a query at 10k
+# records, 0.29 / 0.31 / 0.33 / 0.39 at 50k, storing 28 / 13 / 8 / 4 entries a record and
+# building in 142 / 76 / 48 / 19 ms at 50k.  1.5: near the fastest queries at half the
+# memory and build time of 1.0 (the wavefront rebuilds after every batch).
+GRID_CELL_FACTOR = 1.5
 # Mean cells per record allowed before the cell grows (memory: 4 bytes per entry).
 MAX_CELLS_PER_RECORD = 64
 QUERY_CHUNK = 256
@@ -81,8 +85,8 @@ def _counting_sort(keys, owners, cells):
 
 
 @njit(parallel=True, cache=True)
-def _query(dense, cell_keys, starts, cell_records, origin, cell, dims, points, query_normals, epsilons, kappa,
-           use_gradients, positions, normals, irradiance, rotational, translational, weight_radii,
+def _query(dense, cell_keys, starts, cell_records, entry_positions, entry_normals, entry_radii, origin, cell, dims,
+           points, query_normals, epsilons, kappa, use_gradients, positions, normals, irradiance, rotational, translational, weight_radii,
            out_irradiance, out_weight_sums, out_counts):
     q_count = points.shape[0]
     chunks = (q_count + QUERY_CHUNK - 1) // QUERY_CHUNK
@@ -110,11 +114,10 @@ def _query(dense, cell_keys, starts, cell_records, origin, cell, dims, points, q
                         slot = -1
                 if slot >= 0:
                     for s in range(starts[slot], starts[slot + 1]):
-                        i = cell_records[s]
-                        w = record_weight(i, px, py, pz, nx, ny, nz, epsilons[q], kappa, positions, normals,
-                                          weight_radii)
+                        w = record_weight(s, px, py, pz, nx, ny, nz, epsilons[q], kappa, entry_positions,
+                                          entry_normals, entry_radii)
                         if w > 0.0:
-                            ids[count] = i
+                            ids[count] = cell_records[s]
                             weights[count] = w
                             count += 1
             accumulate(q, ids, weights, count, px, py, pz, nx, ny, nz, use_gradients, positions, normals,
@@ -174,6 +177,12 @@ class IrradianceGrid:
             self.cell_keys, first = np.unique(keys, return_index=True)
             self.starts = np.append(first, len(keys)).astype(np.int64)
             self.cell_records = owners[order].astype(np.int32)
+        # What the weight reads, copied per entry: a cell's candidates are then contiguous
+        # in memory (records themselves lie in insertion order, scattered over the scene);
+        # only the few of S(p) are read from the record arrays.
+        self.entry_positions = r.positions[self.cell_records]
+        self.entry_normals = r.normals[self.cell_records]
+        self.entry_radii = r.weight_radii[self.cell_records]
         self.origin, self.cell_size, self.dims = lo, cell, dims
         self.build_seconds = time.perf_counter() - start
 
@@ -196,7 +205,8 @@ class IrradianceGrid:
         points, query_normals, epsilons = prepare_queries(points, query_normals, epsilons)
         out = empty_results(len(points))
         r = self.records
-        _query(self.dense, self.cell_keys, self.starts, self.cell_records, self.origin, self.cell_size, self.dims, points,
+        _query(self.dense, self.cell_keys, self.starts, self.cell_records, self.entry_positions, self.entry_normals,
+               self.entry_radii, self.origin, self.cell_size, self.dims, points,
                query_normals, epsilons, self.kappa, bool(use_gradients), r.positions, r.normals, r.irradiance,
                r.rotational_gradients, r.translational_gradients, r.weight_radii, *out)
         return out
