@@ -226,3 +226,44 @@ def test_sparse_grid_table_equals_the_dense_one(monkeypatch):
     assert dense.dense and not sparse.dense
     assert all(np.array_equal(a, b) for a, b in zip(dense.query(points, normals, 0.0),
                                                     sparse.query(points, normals, 0.0)))
+
+
+def test_records_beside_a_wall_interpolate_the_analytic_irradiance():
+    """The whole chain: strata traced against a wall (tests/test_irradiance_records.py),
+    records_from_strata, neighbour clamping, weight radii, then the octree and the grid on a
+    line of floor points from 3 to 0.2 away from a wall of height 1.
+
+    Records 0.4 apart with weight radii 0.8 (2R clamped to R_max) blend records whose E
+    differs by up to 0.3 near the wall: measured RMS error 0.040 (worst 0.16, at the end by
+    the wall) without gradients, 0.038 (worst 0.074) with them; every guard gives the same
+    here (no radius is raised to R_min).  Bounds: gradients must not be worse, RMS < 0.05,
+    worst < 0.1 with gradients.
+    """
+    from test_irradiance_records import gather, wall_irradiance, wall_tracer
+
+    from gibake.core.irradiance_records import clamp_radii_to_neighbours, records_from_strata, strata_shape
+
+    wall = 3.0
+    xs = np.arange(0.0, 2.81, 0.4)
+    positions = np.column_stack([xs, np.zeros_like(xs), np.zeros_like(xs)])
+    m, n = strata_shape(2000)
+    with wall_tracer(wall, 1.0) as tracer:
+        frames, local, radiance, distances = gather(tracer, positions, np.tile(UP, (len(xs), 1)), m, n,
+                                                    np.random.default_rng(3))
+    records, radii = records_from_strata(positions, frames, local, radiance, distances, 0.2, 0.8)
+    radii = clamp_radii_to_neighbours(positions, radii)
+    records.weight_radii = record_weight_radii(radii, 0.2, 0.8)
+    assert np.all(np.diff(records.translational_gradients[:, 0, 0]) < 0)  # steeper towards the wall
+    points = np.column_stack([np.linspace(0, 2.8, 200), np.zeros(200), np.zeros(200)]).astype(np.float32)
+    truth = np.array([wall_irradiance(wall - x, 1.0) for x in points[:, 0]])
+    octree = IrradianceOctree(records, 1.0).query(points, np.tile(UP, (200, 1)), behind_epsilons(0.2))
+    grid = IrradianceGrid(records, 1.0).query(points, np.tile(UP, (200, 1)), behind_epsilons(0.2))
+    assert all(np.array_equal(a, b) for a, b in zip(octree, grid))
+    e, w, _ = grid
+    assert np.all(w > 0) and np.all(np.isfinite(e)) and np.all(e >= 0)
+    flat = IrradianceGrid(records, 1.0).query(points, np.tile(UP, (200, 1)), behind_epsilons(0.2),
+                                              use_gradients=False)[0]
+    errors = np.abs(e[:, 0] - truth), np.abs(flat[:, 0] - truth)
+    rms = [np.sqrt(np.mean(x ** 2)) for x in errors]
+    assert rms[0] < 0.05 and errors[0].max() < 0.1, rms
+    assert rms[0] <= rms[1] and errors[0].max() < errors[1].max()
