@@ -246,9 +246,13 @@ class IrradianceOctree:
 
 
 def warm_up():
-    """Compile (or load from the cache) the record, weight and lookup kernels; seconds."""
+    """Compile (or load from the cache) every irradiance cache kernel: records' gradients
+    and neighbour clamping, the brute-force, octree and grid lookups.  Returns seconds."""
     from .irradiance_grid import IrradianceGrid
-    from .irradiance_records import clamp_radii_to_neighbours
+    from .irradiance_records import (
+        clamp_radii_to_neighbours, record_strata_directions, rotational_gradient_local,
+        translational_gradient_local,
+    )
     from .irradiance_weights import interpolate_brute_force
 
     start = time.perf_counter()
@@ -261,4 +265,9 @@ def warm_up():
     IrradianceGrid(records, 1.0).query(points, normals, 0.0)
     interpolate_brute_force(records, 1.0, points, normals, 0.0)
     clamp_radii_to_neighbours(records.positions, records.weight_radii)
+    local = record_strata_directions(1, 2, 3, rng)
+    for channels in (1, 3):
+        radiance = np.ones((1, 2, 3, channels), np.float32)
+        rotational_gradient_local(local, radiance)
+        translational_gradient_local(radiance, np.ones((1, 2, 3), np.float32))
     return time.perf_counter() - start

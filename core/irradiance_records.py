@@ -20,7 +20,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
-from numba import njit
+from numba import njit, prange
 
 # Rays closer than this to the tangent plane are left out of the minimum-distance radius
 # (Mitsuba, Lightmass): grazing rays hit neighbouring geometry at tiny distances without
@@ -85,19 +85,33 @@ def rotational_gradient_local(local_directions, radiance):
     Written with each stratum's own direction ω: tan θ · (u turned by +π/2) = (z × ω)/cos θ,
     the Monte Carlo estimate of ∫ L(ω) (n × ω) dω, the derivative of E under a rotation of
     the normal (as Radiance's ambcomp.c does, with the sample's direction, not the stratum
-    centre).  local_directions: (r, M, N, 3); radiance: (r, M, N, 3).
-    Returns (r, 3, 3) float32 (local axis, channel); the normal row is 0.
+    centre).  local_directions: (r, M, N, 3) float32; radiance: (r, M, N, C) float32.
+    Returns (r, 3, C) float32 (local axis, channel); the normal row is 0.
     """
-    r, m, n = radiance.shape[:3]
-    d = local_directions.astype(np.float64)
-    # cos θ > 0 for every stratum except at ξ1 → 1 in the last ring; the floor only stops a
-    # division by zero there.
-    inv_cos = 1.0 / np.maximum(d[..., 2], 1e-9)
-    axis = np.stack([-d[..., 1] * inv_cos, d[..., 0] * inv_cos], axis=-1)  # (r, M, N, 2)
-    g = np.einsum("rmna,rmnc->rac", axis, radiance.astype(np.float64))
-    out = np.zeros((r, 3, radiance.shape[-1]), np.float32)
-    out[:, :2] = g * (math.pi / (m * n))
-    return out
+    radiance = np.ascontiguousarray(radiance, np.float32)
+    out = np.zeros((radiance.shape[0], 3, radiance.shape[-1]), np.float64)
+    _rotational_gradients(np.ascontiguousarray(local_directions, np.float32), radiance, out)
+    return out.astype(np.float32)
+
+
+@njit(parallel=True, cache=True)
+def _rotational_gradients(local, radiance, out):
+    r, m, n, channels = radiance.shape
+    scale = math.pi / (m * n)
+    for i in prange(r):
+        for j in range(m):
+            for k in range(n):
+                # cos θ > 0 for every stratum except at ξ1 → 1 in the last ring; the floor
+                # only stops a division by zero there.
+                inv_cos = 1.0 / max(float(local[i, j, k, 2]), 1e-9)
+                ax = -local[i, j, k, 1] * inv_cos
+                ay = local[i, j, k, 0] * inv_cos
+                for c in range(channels):
+                    out[i, 0, c] += ax * radiance[i, j, k, c]
+                    out[i, 1, c] += ay * radiance[i, j, k, c]
+        for c in range(channels):
+            out[i, 0, c] *= scale
+            out[i, 1, c] *= scale
 
 
 def translational_gradient_local(radiance, hit_distances):
@@ -108,42 +122,54 @@ def translational_gradient_local(radiance, hit_distances):
     with sin²θ_j− = j/M, sin²θ_j = (j + ½)/M, cos θ_j+ = sqrt(1 − (j + 1)/M); u_k the
     direction of the sector centre 2π(k + ½)/N, v_k− that of the sector boundary 2πk/N + π/2
     (sector k − 1 wraps to N − 1).  A miss (d = inf) on both sides of a boundary adds 0.
-    radiance: (r, M, N, 3); hit_distances: (r, M, N) float, inf for misses.
-    Returns (r, 3, 3) float32 (local axis, channel); the normal row is 0.
+
+    Its bias: an edge is placed at the nearer of the two hit distances, but the hit just
+    below a wall's top edge is nearer than the edge, so |∇t| comes out too large by about
+    K/M (K ≈ 1 to 5; tests/test_irradiance_records.py measures it).
+    radiance: (r, M, N, C) float32; hit_distances: (r, M, N) float32, inf for misses.
+    Returns (r, 3, C) float32 (local axis, channel); the normal row is 0.
     """
+    radiance = np.ascontiguousarray(radiance, np.float32)
     r, m, n = radiance.shape[:3]
-    L = radiance.astype(np.float64)
-    d = hit_distances.astype(np.float64)
     j = np.arange(m, dtype=np.float64)
     k = np.arange(n, dtype=np.float64)
-    out = np.zeros((r, 3, L.shape[-1]), np.float64)
-    if m > 1:
-        # Ring boundaries θ_j− between ring j − 1 and ring j, j ≥ 1.
-        jb = j[1:]
-        ring_coefficient = (2.0 * math.pi / n) * (1.0 - jb / m) * np.sqrt(jb / m)  # (M−1,)
-        closest = np.minimum(d[:, 1:], d[:, :-1])  # (r, M−1, N)
-        with np.errstate(divide="ignore"):
-            inv = 1.0 / closest
-        step = (L[:, 1:] - L[:, :-1]) * (ring_coefficient[None, :, None] * inv)[..., None]
-        per_sector = step.sum(axis=1)  # (r, N, 3)
-        phi_centre = 2.0 * math.pi * (k + 0.5) / n
-        u = np.stack([np.cos(phi_centre), np.sin(phi_centre)], axis=-1)  # (N, 2)
-        out[:, :2] += np.einsum("ka,rkc->rac", u, per_sector)
-    if n > 1:
-        sin_mid = np.sqrt((j + 0.5) / m)
-        cos_mid = np.sqrt(1.0 - (j + 0.5) / m)
-        cos_lo = np.sqrt(1.0 - j / m)
-        cos_hi = np.sqrt(np.maximum(0.0, 1.0 - (j + 1.0) / m))
-        sector_coefficient = cos_mid * (cos_lo - cos_hi) / sin_mid  # (M,)
-        closest = np.minimum(d, np.roll(d, 1, axis=2))  # (r, M, N): sector k and k − 1
-        with np.errstate(divide="ignore"):
-            inv = 1.0 / closest
-        step = (L - np.roll(L, 1, axis=2)) * (sector_coefficient[None, :, None] * inv)[..., None]
-        per_boundary = step.sum(axis=1)  # (r, N, 3)
-        phi_boundary = 2.0 * math.pi * k / n + 0.5 * math.pi
-        v = np.stack([np.cos(phi_boundary), np.sin(phi_boundary)], axis=-1)
-        out[:, :2] += np.einsum("ka,rkc->rac", v, per_boundary)
+    # Ring boundary θ_j− (between rings j − 1 and j): 2π/N cos²θ_j− sin θ_j−.
+    ring = (2.0 * math.pi / n) * (1.0 - j / m) * np.sqrt(j / m)
+    # Sector boundaries across ring j: cos θ_j (cos θ_j− − cos θ_j+) / sin θ_j.
+    sector = (np.sqrt(1.0 - (j + 0.5) / m) * (np.sqrt(1.0 - j / m) - np.sqrt(np.maximum(0.0, 1.0 - (j + 1.0) / m)))
+              / np.sqrt((j + 0.5) / m))
+    centre = 2.0 * math.pi * (k + 0.5) / n
+    boundary = 2.0 * math.pi * k / n + 0.5 * math.pi
+    u = np.stack([np.cos(centre), np.sin(centre)], axis=-1)
+    v = np.stack([np.cos(boundary), np.sin(boundary)], axis=-1)
+    out = np.zeros((r, 3, radiance.shape[-1]), np.float64)
+    _translational_gradients(radiance, np.ascontiguousarray(hit_distances, np.float32), ring, sector, u, v, out)
     return out.astype(np.float32)
+
+
+@njit(parallel=True, cache=True)
+def _translational_gradients(radiance, distances, ring, sector, u, v, out):
+    r, m, n, channels = radiance.shape
+    for i in prange(r):
+        for j in range(m):
+            for k in range(n):
+                previous = k - 1 if k > 0 else n - 1
+                if j >= 1:
+                    closest = min(distances[i, j, k], distances[i, j - 1, k])
+                    if closest < np.inf:
+                        w = ring[j] / max(float(closest), 1e-30)
+                        for c in range(channels):
+                            step = w * (radiance[i, j, k, c] - radiance[i, j - 1, k, c])
+                            out[i, 0, c] += u[k, 0] * step
+                            out[i, 1, c] += u[k, 1] * step
+                if n > 1:
+                    closest = min(distances[i, j, k], distances[i, j, previous])
+                    if closest < np.inf:
+                        w = sector[j] / max(float(closest), 1e-30)
+                        for c in range(channels):
+                            step = w * (radiance[i, j, k, c] - radiance[i, j, previous, c])
+                            out[i, 0, c] += v[k, 0] * step
+                            out[i, 1, c] += v[k, 1] * step
 
 
 def gradients_to_world(local_gradients, frames):

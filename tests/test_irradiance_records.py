@@ -276,3 +276,73 @@ def test_records_from_strata_carries_world_gradients_and_radii():
     assert np.all((radii >= 0.1) & (radii <= 1.0))
     assert np.all(records.translational_gradients[:, 0, 0] < 0)  # darker towards the wall
     assert np.allclose(records.normals, [0, 0, 1])
+
+
+# NumPy transcriptions of the two gradient formulas, term by term (the first version of
+# core.irradiance_records), as references for its compiled kernels.
+def numpy_rotational_gradient(local_directions, radiance):
+    r, m, n = radiance.shape[:3]
+    d = local_directions.astype(np.float64)
+    # cos θ > 0 for every stratum except at ξ1 → 1 in the last ring; the floor only stops a
+    # division by zero there.
+    inv_cos = 1.0 / np.maximum(d[..., 2], 1e-9)
+    axis = np.stack([-d[..., 1] * inv_cos, d[..., 0] * inv_cos], axis=-1)  # (r, M, N, 2)
+    g = np.einsum("rmna,rmnc->rac", axis, radiance.astype(np.float64))
+    out = np.zeros((r, 3, radiance.shape[-1]), np.float32)
+    out[:, :2] = g * (math.pi / (m * n))
+    return out
+
+
+def numpy_translational_gradient(radiance, hit_distances):
+    r, m, n = radiance.shape[:3]
+    L = radiance.astype(np.float64)
+    d = hit_distances.astype(np.float64)
+    j = np.arange(m, dtype=np.float64)
+    k = np.arange(n, dtype=np.float64)
+    out = np.zeros((r, 3, L.shape[-1]), np.float64)
+    if m > 1:
+        # Ring boundaries θ_j− between ring j − 1 and ring j, j ≥ 1.
+        jb = j[1:]
+        ring_coefficient = (2.0 * math.pi / n) * (1.0 - jb / m) * np.sqrt(jb / m)  # (M−1,)
+        closest = np.minimum(d[:, 1:], d[:, :-1])  # (r, M−1, N)
+        with np.errstate(divide="ignore"):
+            inv = 1.0 / closest
+        step = (L[:, 1:] - L[:, :-1]) * (ring_coefficient[None, :, None] * inv)[..., None]
+        per_sector = step.sum(axis=1)  # (r, N, 3)
+        phi_centre = 2.0 * math.pi * (k + 0.5) / n
+        u = np.stack([np.cos(phi_centre), np.sin(phi_centre)], axis=-1)  # (N, 2)
+        out[:, :2] += np.einsum("ka,rkc->rac", u, per_sector)
+    if n > 1:
+        sin_mid = np.sqrt((j + 0.5) / m)
+        cos_mid = np.sqrt(1.0 - (j + 0.5) / m)
+        cos_lo = np.sqrt(1.0 - j / m)
+        cos_hi = np.sqrt(np.maximum(0.0, 1.0 - (j + 1.0) / m))
+        sector_coefficient = cos_mid * (cos_lo - cos_hi) / sin_mid  # (M,)
+        closest = np.minimum(d, np.roll(d, 1, axis=2))  # (r, M, N): sector k and k − 1
+        with np.errstate(divide="ignore"):
+            inv = 1.0 / closest
+        step = (L - np.roll(L, 1, axis=2)) * (sector_coefficient[None, :, None] * inv)[..., None]
+        per_boundary = step.sum(axis=1)  # (r, N, 3)
+        phi_boundary = 2.0 * math.pi * k / n + 0.5 * math.pi
+        v = np.stack([np.cos(phi_boundary), np.sin(phi_boundary)], axis=-1)
+        out[:, :2] += np.einsum("ka,rkc->rac", v, per_boundary)
+    return out.astype(np.float32)
+
+
+def test_compiled_gradients_equal_the_numpy_transcription():
+    rng = np.random.default_rng(12)
+    m, n = 7, 20
+    local = record_strata_directions(30, m, n, rng)
+    radiance = rng.random((30, m, n, 3), dtype=np.float32)
+    distances = rng.uniform(0.01, 3.0, (30, m, n)).astype(np.float32)
+    distances[rng.random((30, m, n)) < 0.3] = np.inf
+    for got, expected in ((rotational_gradient_local(local, radiance), numpy_rotational_gradient(local, radiance)),
+                          (translational_gradient_local(radiance, distances),
+                           numpy_translational_gradient(radiance, distances))):
+        assert got.shape == expected.shape == (30, 3, 3)
+        # Same terms, summed in another order: float32 rounding of the result.
+        assert np.allclose(got, expected, rtol=1e-5, atol=1e-5 * np.abs(expected).max())
+    one_channel = translational_gradient_local(radiance[..., :1], distances)  # AO: C = 1
+    assert one_channel.shape == (30, 3, 1) and np.allclose(one_channel[..., 0],
+                                                           numpy_translational_gradient(radiance, distances)[..., 0],
+                                                           rtol=1e-5, atol=1e-5)
