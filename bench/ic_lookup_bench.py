@@ -10,7 +10,8 @@ in texel-like order (sorted by R_min-sized cells, as texels come chart by chart)
 --shuffled.  Prints the kernels' compile time (cold, in a fresh numba cache) and, per
 record and query count, build and query times (best of 3), queries per second on all
 threads, |S(p)| and the covered fraction, and checks that both structures return the same
-bits.
+bits.  --cpu: one thread, thread CPU time (other processes sharing the cores then
+matter less).
 """
 
 import argparse
@@ -24,7 +25,10 @@ import numpy as np
 
 from gibake.core.irradiance_grid import IrradianceGrid
 from gibake.core.irradiance_octree import IrradianceOctree, warm_up
-from gibake.core.irradiance_records import IrradianceRecords, clamp_radii_to_neighbours
+from gibake.core.irradiance_records import (
+    IrradianceRecords, clamp_radii_to_neighbours, record_irradiance, record_strata_directions, record_validity_radii,
+    rotational_gradient_local, strata_shape, translational_gradient_local,
+)
 from gibake.core.irradiance_weights import behind_epsilons, record_weight_radii
 
 ROOM = np.array([10.0, 10.0, 3.0])
@@ -81,18 +85,45 @@ def texel_order(points, cell):
     return np.lexsort((key[:, 2], key[:, 1], key[:, 0]))
 
 
+def record_costs(rng, records=1000, rays=2000):
+    """Microseconds per record of each step of a record's computation from its strata."""
+    m, n = strata_shape(rays)
+    local = record_strata_directions(records, m, n, rng)
+    radiance = rng.random((records, m, n, 3), dtype=np.float32)
+    distances = rng.uniform(0.1, 5.0, (records, m, n)).astype(np.float32)
+    distances[rng.random((records, m, n)) < 0.3] = np.inf
+    steps = [("strata directions", record_strata_directions, (records, m, n, rng)),
+             ("irradiance", record_irradiance, (radiance,)),
+             ("rotational gradient", rotational_gradient_local, (local, radiance)),
+             ("translational gradient", translational_gradient_local, (radiance, distances)),
+             ("validity radius", record_validity_radii, (local, distances))]
+    print(f"record computation, {records} records of {m} x {n} strata (us per record):")
+    for name, func, args in steps:
+        seconds, _ = timed(func, *args)
+        print(f"  {name:<24} {seconds / records * 1e6:8.1f}")
+
+
 def main(argv=None):
     parser = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     parser.add_argument("--records", type=int, nargs="+", default=[2000, 10000, 50000])
     parser.add_argument("--queries", type=int, nargs="+", default=[100000, 1000000])
     parser.add_argument("--kappa", type=float, default=1.0)
     parser.add_argument("--shuffled", action="store_true", help="queries in random order")
+    parser.add_argument("--cpu", action="store_true",
+                        help="one thread, timed in thread CPU time (steadier on a shared machine)")
     parser.add_argument("--no-cold-compile", action="store_true", help="skip the fresh-cache compile timing")
     args = parser.parse_args(argv)
+    clock = time.perf_counter
+    if args.cpu:
+        import numba
+
+        numba.set_num_threads(1)
+        clock = time.thread_time
     if not args.no_cold_compile:
         print(f"kernels compiled from scratch in {cold_compile_seconds():.1f} s")
     print(f"kernels loaded from the cache in {warm_up():.2f} s")
     rng = np.random.default_rng(0)
+    record_costs(rng)
     header = (f"{'records':>8} {'queries':>8} | {'oct build':>9} {'oct query':>9} {'oct Mq/s':>8} | "
               f"{'grid build':>10} {'grid query':>10} {'grid Mq/s':>9} | {'speed-up':>8} {'|S(p)|':>6} "
               f"{'covered':>7} same")
@@ -111,8 +142,8 @@ def main(argv=None):
             points = points.astype(np.float32)
             normals = normals.astype(np.float32)
             eps = behind_epsilons(r_min)
-            octree_time, a = timed(octree.query, points, normals, eps)
-            grid_time, b = timed(grid.query, points, normals, eps)
+            octree_time, a = timed(octree.query, points, normals, eps, clock=clock)
+            grid_time, b = timed(grid.query, points, normals, eps, clock=clock)
             same = all(np.array_equal(x, y) for x, y in zip(a, b))
             print(f"{count:>8} {queries:>8} | {octree_build * 1e3:>7.1f}ms {octree_time * 1e3:>7.1f}ms "
                   f"{queries / octree_time / 1e6:>8.2f} | {grid_build * 1e3:>8.1f}ms {grid_time * 1e3:>8.1f}ms "

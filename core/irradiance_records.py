@@ -245,11 +245,11 @@ def guard_translational_gradients(translational, irradiance, raw_radii, radii, m
     return g.astype(np.float32)
 
 
-@njit(cache=True)
+@njit(parallel=True, cache=True)
 def _clamp_to_neighbours(positions, radii, order, cell_keys, starts, origin, cell, dims):
     count = positions.shape[0]
     out = radii.copy()
-    for i in range(count):
+    for i in prange(count):
         px, py, pz = positions[i, 0], positions[i, 1], positions[i, 2]
         reach = radii[i]
         lo = np.empty(3, np.int64)
