@@ -250,8 +250,8 @@ def warm_up():
     and neighbour clamping, the brute-force, octree and grid lookups.  Returns seconds."""
     from .irradiance_grid import IrradianceGrid
     from .irradiance_records import (
-        clamp_radii_to_neighbours, record_strata_directions, rotational_gradient_local,
-        translational_gradient_local,
+        RADIUS_METHODS, clamp_radii_to_neighbours, record_irradiance, record_strata_directions, record_validity_radii,
+        rotational_gradient_local, translational_gradient_local,
     )
     from .irradiance_weights import interpolate_brute_force
 
@@ -268,6 +268,9 @@ def warm_up():
     local = record_strata_directions(1, 2, 3, rng)
     for channels in (1, 3):
         radiance = np.ones((1, 2, 3, channels), np.float32)
+        record_irradiance(radiance)
         rotational_gradient_local(local, radiance)
         translational_gradient_local(radiance, np.ones((1, 2, 3), np.float32))
+    for method in RADIUS_METHODS:
+        record_validity_radii(local, np.ones((1, 2, 3), np.float32), method)
     return time.perf_counter() - start

@@ -56,14 +56,23 @@ def record_strata_directions(count: int, m: int, n: int, rng):
     stratum; pdf cos θ / π.  Returns (count, M, N, 3) float32 unit vectors.
     """
     xi = rng.random((count, m, n, 2), dtype=np.float32)
-    u1 = (np.arange(m, dtype=np.float32)[None, :, None] + xi[..., 0]) / np.float32(m)
-    u2 = (np.arange(n, dtype=np.float32)[None, None, :] + xi[..., 1]) / np.float32(n)
-    cos_theta = np.sqrt(np.maximum(np.float32(0.0), np.float32(1.0) - u1))
-    sin_theta = np.sqrt(np.minimum(np.float32(1.0), u1))
-    phi = np.float32(2.0 * math.pi) * u2
-    return np.stack(
-        [sin_theta * np.cos(phi), sin_theta * np.sin(phi), cos_theta], axis=-1
-    ).astype(np.float32)
+    out = np.empty((count, m, n, 3), np.float32)
+    _strata_directions(xi, out)
+    return out
+
+
+@njit(parallel=True, cache=True)
+def _strata_directions(xi, out):
+    count, m, n = xi.shape[:3]
+    for i in prange(count):
+        for j in range(m):
+            for k in range(n):
+                u1 = (j + xi[i, j, k, 0]) / m
+                phi = 2.0 * math.pi * (k + xi[i, j, k, 1]) / n
+                sin_theta = math.sqrt(min(1.0, u1))
+                out[i, j, k, 0] = sin_theta * math.cos(phi)
+                out[i, j, k, 1] = sin_theta * math.sin(phi)
+                out[i, j, k, 2] = math.sqrt(max(0.0, 1.0 - u1))
 
 
 def strata_to_world(local_directions, frames):
@@ -73,10 +82,24 @@ def strata_to_world(local_directions, frames):
 
 
 def record_irradiance(radiance):
-    """E = π/(MN) Σ_jk L_jk.  radiance: (r, M, N, 3) float.  Returns (r, 3) float32."""
-    r, m, n = radiance.shape[:3]
-    total = radiance.reshape(r, m * n, -1).sum(axis=1, dtype=np.float64)
-    return (total * (math.pi / (m * n))).astype(np.float32)
+    """E = π/(MN) Σ_jk L_jk.  radiance: (r, M, N, C) float32.  Returns (r, C) float32."""
+    radiance = np.ascontiguousarray(radiance, np.float32)
+    out = np.zeros((radiance.shape[0], radiance.shape[-1]), np.float64)
+    _irradiance(radiance, out)
+    return out.astype(np.float32)
+
+
+@njit(parallel=True, cache=True)
+def _irradiance(radiance, out):
+    r, m, n, channels = radiance.shape
+    scale = math.pi / (m * n)
+    for i in prange(r):
+        for j in range(m):
+            for k in range(n):
+                for c in range(channels):
+                    out[i, c] += radiance[i, j, k, c]
+        for c in range(channels):
+            out[i, c] *= scale
 
 
 def rotational_gradient_local(local_directions, radiance):
@@ -191,21 +214,37 @@ def record_validity_radii(local_directions, hit_distances, method="harmonic"):
     if method not in RADIUS_METHODS:
         raise ValueError(f"unknown radius method {method!r}; expected one of {RADIUS_METHODS}")
     r = hit_distances.shape[0]
-    d = hit_distances.reshape(r, -1).astype(np.float64)
-    hit = np.isfinite(d)
-    if method == "minimum":
-        # Elevation above the tangent plane > 10°  ⇔  cos θ > sin 10°.
-        high = local_directions.reshape(r, -1, 3)[..., 2] > math.sin(math.radians(MIN_RADIUS_ELEVATION_DEGREES))
-        radii = np.where(hit & high, d, np.inf).min(axis=1)
-    else:
-        count = hit.sum(axis=1)
-        with np.errstate(divide="ignore", invalid="ignore"):
-            if method == "harmonic":
-                radii = count / np.where(hit, 1.0 / np.maximum(d, 1e-30), 0.0).sum(axis=1)
+    out = np.empty(r, np.float64)
+    # Elevation above the tangent plane > 10°  ⇔  cos θ > sin 10°.
+    _validity_radii(np.ascontiguousarray(local_directions, np.float32).reshape(r, -1, 3),
+                    np.ascontiguousarray(hit_distances, np.float32).reshape(r, -1), RADIUS_METHODS.index(method),
+                    math.sin(math.radians(MIN_RADIUS_ELEVATION_DEGREES)), out)
+    return out.astype(np.float32)
+
+
+@njit(parallel=True, cache=True)
+def _validity_radii(local, distances, method, min_cos, out):
+    r, rays = distances.shape
+    for i in prange(r):
+        hits = 0
+        total = 0.0
+        smallest = np.inf
+        for s in range(rays):
+            d = float(distances[i, s])
+            if not d < np.inf:
+                continue
+            if method == 1:
+                if local[i, s, 2] > min_cos and d < smallest:
+                    smallest = d
             else:
-                radii = np.where(hit, d, 0.0).sum(axis=1) / count
-        radii = np.where(count > 0, radii, np.inf)
-    return radii.astype(np.float32)
+                hits += 1
+                total += 1.0 / max(d, 1e-30) if method == 0 else d
+        if method == 1:
+            out[i] = smallest
+        elif hits == 0:
+            out[i] = np.inf
+        else:
+            out[i] = hits / total if method == 0 else total / hits
 
 
 def clamp_validity_radii(raw_radii, min_radius, max_radius):

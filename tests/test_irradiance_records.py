@@ -226,6 +226,28 @@ def test_radius_methods_on_known_distances():
         record_validity_radii(local, distances, "median")
 
 
+def test_radius_methods_equal_a_numpy_transcription_on_random_distances():
+    rng = np.random.default_rng(13)
+    local = record_strata_directions(50, 6, 18, rng)
+    d = rng.uniform(0.01, 4.0, (50, 6, 18))
+    d[rng.random(d.shape) < 0.5] = np.inf
+    d[:3] = np.inf  # all-miss records
+    d = d.astype(np.float32)
+    hit = np.isfinite(d).reshape(50, -1)
+    flat = d.reshape(50, -1).astype(np.float64)
+    high = local.reshape(50, -1, 3)[..., 2] > math.sin(math.radians(MIN_RADIUS_ELEVATION_DEGREES))
+    with np.errstate(divide="ignore", invalid="ignore"):
+        expected = {
+            "harmonic": hit.sum(1) / np.where(hit, 1.0 / flat, 0.0).sum(1),
+            "mean": np.where(hit, flat, 0.0).sum(1) / hit.sum(1),
+            "minimum": np.where(hit & high, flat, np.inf).min(1),
+        }
+    for method, radii in expected.items():
+        radii = np.where(np.isnan(radii), np.inf, radii)
+        got = record_validity_radii(local, d, method)
+        assert np.all(np.isinf(got[:3])) and np.allclose(got, radii, rtol=1e-6), method
+
+
 def test_minimum_radius_ignores_rays_within_10_degrees_of_the_tangent_plane():
     # One hit at elevation 10° ± 0.1°: counted just above, ignored just below.
     for elevation, counted in ((MIN_RADIUS_ELEVATION_DEGREES + 0.1, True),
