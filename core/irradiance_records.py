@@ -13,7 +13,7 @@ radiance L_jk and hit distance d_jk of each stratum (θ ring j, φ sector k) giv
 Everything runs on arrays of r records at once.  Local frames are (tangent, bitangent,
 normal) with z = normal; a frame array (r, 3, 3) holds those axes as rows, so that
 world = local @ frame (as core.sampling.randomly_rotated_frames builds them).
-Shapes: r records, M θ rings, N φ sectors, 3 RGB channels.
+Shapes: r records, M θ rings, N φ sectors, C channels (3 for RGB light, 1 for AO).
 """
 
 import math
@@ -32,7 +32,9 @@ GRADIENT_GUARDS = ("none", "radiance", "mitsuba")
 
 # Ward & Heckbert: N ≈ πM makes the strata roughly square in solid angle at mid-latitudes,
 # so the θ and φ terms of the translational gradient are estimated from boundaries of
-# similar length; 3 is the nearest integer ratio (Mitsuba's M = 14 gives 14 × 42 = 588).
+# similar length; 3 is the nearest integer ratio.  (Mitsuba takes N = 2M, 14 × 28 = 392.)
+# The translational gradient's bias falls as 1/M (tests/test_irradiance_records.py), so for
+# a fixed ray count a larger ratio would trade gradient accuracy for finer sectors.
 SECTORS_PER_RING = 3
 
 
