@@ -67,7 +67,7 @@ RUN_SEED = 0
 # down) while its repeats fit in this many seconds, at most REPEATS times.
 REPEATS = 3
 REPEAT_BUDGET = 4.0
-IDLE_WAIT_BUDGET = 30.0
+IDLE_WAIT_BUDGET = 20.0
 # Targets.
 TARGET_BRUTE_VS_CYCLES = 1.0
 TARGET_IC = 10.0
@@ -619,18 +619,24 @@ def print_table(results):
             else:
                 sp = (f"{run['speedup_rmse']:>11.2f}{'*' if run['extrapolated_rmse'] else '×'} "
                       f"{run['speedup_relmse']:>7.2f}{'*' if run['extrapolated_relmse'] else '×'}")
-            print(f"{scene:<10} {run['curve']:<22} {run['label']:<10} {run['seconds']:>8.2f} {run['rmse']:>9.5f} "
+            shared = "=" if run.get("shared_with") else " "
+            print(f"{scene:<10} {run['curve']:<22} {run['label']:<10}{shared}{run['seconds']:>8.2f} {run['rmse']:>9.5f} "
                   f"{run['relmse']:>10.3e} {run['bias'] * 100:>6.2f}% {sp} {run['foreign_cpu'] * 100:>8.0f}%")
         ref = data["reference"]
         print(f"{scene:<10} {'reference (Cycles)':<22} {'spp=' + str(ref['effective_samples']):<10} "
-              f"{sum(ref['seconds']):>8.1f} {ref['noise_rmse']:>9.5f} {ref['noise_relmse']:>10.3e}   "
+              f"{sum(ref['seconds']):>9.1f} {ref['noise_rmse']:>9.5f} {ref['noise_relmse']:>10.3e}   "
               f"(its own noise{', cached' if ref['cached'] else ''})")
     print("(bias: (Σ gibake − Σ reference) / Σ reference over the compared texels; ×Cycles: speed-up over Cycles at "
-          "equal error, * = extrapolated beyond Cycles' measured range; other CPU: share of the machine other "
-          "processes used during the fastest repeat)")
+          "equal error, * = extrapolated beyond Cycles' measured range; = the same run as on another curve; other "
+          "CPU: share of the machine other processes used during the fastest repeat)")
     print()
     for scene, data in results["scenes"].items():
+        # Per object for Cycles and each method's first curve (all curves in the JSON).
+        first = {"cycles"} | {next(r["curve"] for r in data["runs"] if r["method"] == m)
+                              for m in dict.fromkeys(r["method"] for r in data["runs"])}
         for curve, entry in data["per_object"].items():
+            if curve not in first:
+                continue
             print(f"{scene}: {curve} {entry['label']} per object RMSE (bias): " + ", ".join(
                 f"{k} {v['rmse']:.4f} ({v['bias'] * 100:+.1f}%)" for k, v in entry["objects"].items()))
         for p in data["profiles"]:
@@ -727,7 +733,10 @@ def plot(results, path):
 
 def summarize(results):
     foreign = [r.get("foreign_cpu", 0.0) for d in results["scenes"].values() for r in d["runs"] + d["cycles"]]
-    summary = {"max_foreign_cpu": float(max(foreign, default=0.0)), "targets": {}}
+    refs = [d["reference"] for d in results["scenes"].values()]
+    summary = {"max_foreign_cpu": float(max(foreign, default=0.0)), "targets": {},
+               "reference_seconds": float(sum(sum(r["seconds"]) for r in refs)),
+               "references_cached": [d for d, r in zip(results["scenes"], refs) if r["cached"]]}
     for scene, data in results["scenes"].items():
         summary["targets"][scene] = {k: v["met"] for k, v in data["targets_met"].items()}
     return summary
@@ -749,7 +758,15 @@ def main(argv=None):
                         help=f"development only: Cycles at {QUICK['cycles']}, reference {QUICK['reference']} spp, "
                              f"the first {QUICK['values']} points of each sweep")
     parser.add_argument("--keep-temp", action="store_true", help="keep the temporary .blend files")
+    parser.add_argument("--replot", action="store_true",
+                        help="only redraw the table and plot from <out>/gi_bench.json (no baking)")
     args = parser.parse_args(argv)
+    if args.replot:
+        with open(os.path.join(args.out, "gi_bench.json"), encoding="utf-8") as f:
+            results = json.load(f)
+        plot(results, os.path.join(args.out, "gi_bench.png"))
+        print_table(results)
+        return 0
 
     threads = args.threads or (os.cpu_count() or 1)
     wait_for_idle.budget = args.idle_wait
@@ -799,7 +816,10 @@ def main(argv=None):
     png_path = os.path.join(args.out, "gi_bench.png")
     plot(results, png_path)
     print_table(results)
-    print(f"\nGI bench took {results['bench_seconds']:.0f} s; wrote {json_path} and {png_path}")
+    s = results["summary"]
+    cached = (f"; references of {', '.join(s['references_cached'])} from the cache (baking all of them took "
+              f"{s['reference_seconds']:.0f} s)" if s["references_cached"] else "")
+    print(f"\nGI bench took {results['bench_seconds']:.0f} s{cached}; wrote {json_path} and {png_path}")
     return 0
 
 
