@@ -53,8 +53,8 @@ def build_parser(with_scene: bool) -> argparse.ArgumentParser:
     bake.add_argument("--direct-samples", type=int, default=0,
                       help="rays per texel for direct light (default: --samples; ic: 128)")
     cache = bake.add_argument_group("irradiance cache (--method ic)")
-    cache.add_argument("--kappa", type=float, default=1.0,
-                       help="κ of the record weight: larger means smaller records, more of them (default: 1)")
+    cache.add_argument("--kappa", type=float, default=2.0,
+                       help="κ of the record weight: larger means smaller records, more of them (default: 2)")
     cache.add_argument("--min-radius", type=float, default=1.5,
                        help="smallest record radius, in texels (default: 1.5)")
     cache.add_argument("--max-radius", type=float, default=0.0,

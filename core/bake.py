@@ -58,7 +58,7 @@ class BakeSettings:
     bounces: int = 4  # diffuse scatterings of indirect light (Cycles' Diffuse bounce limit)
     # Irradiance caching (method 'ic'): `samples` are rays per record; direct light stays
     # per texel with `direct_samples` footprint rays (0: DEFAULT_IC_DIRECT_SAMPLES).
-    kappa: float = 1.0
+    kappa: float = 2.0
     min_radius: float = 1.5  # R_min in texel footprints
     max_radius: float = 0.0  # R_max in texel footprints; 0: automatic (core.irradiance_cache)
     gradients: bool = True
@@ -311,12 +311,22 @@ def _drain(steps, timer, progress):
         yield progress(fraction)
 
 
-def _placed_cache(settings, tracer, target, order, timer, stats, progress):
-    """A target's irradiance cache with its records placed (steps); records its statistics."""
+def _placed_cache(settings, tracer, target, order, timer, stats, progress, hit_light=None):
+    """A target's irradiance cache with its records placed (steps); records its statistics.
+
+    hit_light: core.gather.HitLight with the direct light as level 0 (irradiance), or None
+    (AO, settings.ao_distance).
+    """
     with timer.stage("trace"):
         cache = TexelIrradianceCache(tracer, target.surface, target.texels, target.lightmap.resolution,
                                      settings.cache_settings(), settings.seed, 100_003 + order, target.contact_probe)
-    yield from _drain(cache.place_records_steps(), timer, progress)
+    if hit_light is None:
+        def shade(records):
+            return cache.ao_radiance(settings.ao_distance)[records]
+    else:
+        def shade(records):
+            return cache.gathered_radiance(hit_light, 0, 0, records)
+    yield from _drain(cache.place_records_steps(shade), timer, progress)
     entry = stats.setdefault("objects", {})
     entry[target.lightmap.name] = {"records": cache.record_count, "record_rays": int(cache.rays_traced),
                                    "texels": int(target.texels.count), "iterations": cache.iterations}
@@ -387,13 +397,6 @@ def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, shou
         done_work += count
         return values
 
-    caches = []
-    if settings.method == "ic":
-        for order, target in enumerate(work):
-            message = f"placing records on {target.lightmap.name}"
-            count = target.texels.count
-            caches.append((yield from _placed_cache(settings, tracer, target, order, timer, result_cache,
-                                                    lambda f: ((done_work + 0.5 * f * count) / total_work, message))))
     direct = []
     for order, target in enumerate(work):
         direct.append((yield from run(lambda: direct_light_steps(
@@ -405,10 +408,18 @@ def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, shou
     hit_light = HitLight(tracer, geometry, lookup, scene_lights.lights, world)
     light = list(direct)
     indirect = [np.zeros_like(d) for d in direct]
+    caches = []
     for bounce in range(1, passes):
         with timer.stage("post"):
             hit_light.levels.append([lookup_image(t.texels, values, t.lightmap.resolution)
                                      for t, values in zip(work, light)])
+        if settings.method == "ic" and not caches:
+            # Records are placed once the direct light is known, so their radii can follow
+            # how fast the first bounce changes (core.irradiance_cache).
+            for order, target in enumerate(work):
+                message = f"placing records on {target.lightmap.name}"
+                caches.append((yield from _placed_cache(settings, tracer, target, order, timer, result_cache,
+                                                        lambda f: (done_work / total_work, message), hit_light)))
         indirect = []
         for order, target in enumerate(work):
             if caches:

@@ -25,7 +25,7 @@ import math
 import numpy as np
 
 from .dilate import dilate
-from .direct import UNBOUNDED, irradiance_from_lights
+from .direct import UNBOUNDED, HemisphereLight, irradiance_from_lights
 from .indirect import _hit_frames
 from .lights import as_world_light
 from .ray_offset import offset_ray_origin
@@ -139,6 +139,7 @@ class HitLight:
         self.lookup = lookup
         self.lights = lights
         self.world = as_world_light(world)
+        self.hemisphere = HemisphereLight(lights, self.world)
         self.levels = []
 
     def outgoing(self, triangle, u, v, directions, level: int, rng, distance=None):
@@ -157,26 +158,30 @@ class HitLight:
         return values * self.geometry.albedo_at(triangle, u, v)
 
     def _evaluated(self, triangle, u, v, directions, level, rng):
-        """B_level at hits on objects without a lightmap: direct light by next-event
-        estimation, plus one cosine ray that finds the world (direct) or a surface whose
-        light, one level down, is indirect."""
+        """B_level at hits evaluated on the spot (objects without a lightmap, near hits):
+        direct light by next-event estimation, MIS-weighted against one cosine ray that
+        finds the world, emitters and area lights (direct) or a surface whose light, one
+        level down, is indirect."""
         points, ground, shading = _hit_frames(self.geometry, triangle, u, v, directions)
         origins = offset_ray_origin(points, ground)
         light = np.zeros((len(triangle), 3))
-        if self.lights:
-            light += irradiance_from_lights(self.tracer, self.lights, origins, shading,
-                                            ground.astype(np.float64), rng) / math.pi
-        has_world = self.world is not None
-        if not has_world and level < 1:
-            return light  # nothing further: no sky to find, no bounce left
+        environment = None if self.world is None else self.world.environment
+        if self.lights or environment is not None:
+            light += irradiance_from_lights(self.tracer, self.lights, origins, shading, ground.astype(np.float64),
+                                            rng, mis=True, environment=environment) / math.pi
+        if self.hemisphere.is_empty and level < 1:
+            return light  # nothing further: no light a cosine ray could find, no bounce left
         local = sample_cosine_hemisphere(rng.random(len(triangle)), rng.random(len(triangle)))
         t, b = orthonormal_basis(shading.astype(np.float32))
         ray_d = (local[:, 0:1] * t + local[:, 1:2] * b + local[:, 2:3] * shading).astype(np.float32)
         above = np.einsum("mk,mk->m", ray_d, ground) > 0.0
         hit_triangle, hit_t, hu, hv = self.tracer.intersect(origins, ray_d, UNBOUNDED, parallel=False)
-        escaped = above & (hit_triangle < 0)
-        if has_world and escaped.any():
-            light[escaped] += self.world.radiance_toward(ray_d[escaped])
+        rows = np.flatnonzero(above)
+        if len(rows) and not self.hemisphere.is_empty:
+            # A cosine sample's estimate of E/π is the radiance it finds.
+            light[rows] += self.hemisphere.incoming_radiance(
+                origins[rows], ray_d[rows], local[rows, 2].astype(np.float64) / math.pi, hit_triangle[rows],
+                hit_t[rows], hu[rows], hv[rows])
         if level >= 1:
             rows = np.flatnonzero(above & (hit_triangle >= 0))
             if len(rows):

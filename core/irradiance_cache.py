@@ -28,16 +28,17 @@ from numba import types as numba_types
 from numba.typed import Dict
 
 from .contact import FREE, FULL, points_in_contact, texel_contact_states
-from .irradiance_octree import IrradianceOctree
+from .irradiance_grid import IrradianceGrid
 from .irradiance_records import (
     IrradianceRecords, clamp_radii_to_neighbours, clamp_validity_radii, gradients_to_world,
     guard_translational_gradients, record_irradiance, record_strata_directions, record_validity_radii,
     rotational_gradient_local, strata_shape, strata_to_world, translational_gradient_local,
 )
-from .irradiance_weights import RADIUS_SCALE, behind_epsilons, record_weight_radii
+from .irradiance_weights import behind_epsilons, record_weight_radii
 from .ray_offset import offset_ray_origin
 from .sampling import randomly_rotated_frames
 from .texel_rays import work_item_rng
+from .texels import FOOTPRINT_WIDTH
 
 UNBOUNDED = np.float32(1e30)
 # The automatic R_max: a fraction of the object's bounding-box diagonal (but never below
@@ -46,10 +47,23 @@ UNBOUNDED = np.float32(1e30)
 # size keeps it tied to the geometry, as the issue asks.
 AUTO_MAX_RADIUS_FRACTION = 0.1
 SEED_MAX_RADIUS_FACTOR = 10.0
+# The weight's distance term divides by this × the validity radius (REFERENCE.md §1: the
+# seed 2, Mitsuba 0.5, Lightmass 0.8).  Measured on room.blend, indirect, 128², 1024 rays
+# per record (RMSE against brute force at 1024 spp): scale 2 κ 1: 0.069; scale 1 κ 2:
+# 0.0106 (0.024 without gradients); scale 0.5 κ 1: 0.016; minimum-distance radii κ 1:
+# 0.056.  With κ = 2 a record reaches half its radius.
+WEIGHT_RADIUS_SCALE = 1.0
 # Record rays traced per batch of the wavefront (memory: ~28 bytes kept per ray).
 BATCH_RAYS = 2_000_000
 # Radiance evaluations per work item on the tracer's pool (one random stream each).
 SHADE_CHUNK = 65_536
+# Hit distances below R_min are raised to it in the translational gradient: its 1/d
+# terms then stay bounded near walls and corners, where noisy strata an R_min away would
+# otherwise swing every texel the record reaches (closed emissive box: per-texel std
+# 3.6 % → 1.2 %, that of the direct light alone).
+GRADIENT_DISTANCE_FLOOR = 1.0
+# Probes per footprint side for the free part of texels across a contact outline.
+CONTACT_GRID = 4
 
 
 @dataclass
@@ -61,14 +75,14 @@ class CacheSettings:
     gradient_guard: see core.irradiance_records."""
 
     rays_per_record: int = 1024
-    kappa: float = 1.0
+    kappa: float = 2.0
     min_radius_texels: float = 1.5
     max_radius_texels: float = 0.0
     gradients: bool = True
     radius_method: str = "harmonic"
     gradient_guard: str = "radiance"
     neighbour_clamping: bool = True
-    radius_scale: float = RADIUS_SCALE
+    radius_scale: float = WEIGHT_RADIUS_SCALE
 
 
 def texel_footprints(surface):
@@ -156,6 +170,7 @@ class TexelIrradianceCache:
         self.epsilons = behind_epsilons(self.min_radii)
         self.contact = (texel_contact_states(contact_probe, surface) if contact_probe is not None
                         else np.full(count, FREE, np.int8))
+        self.free_fraction = self._free_fractions()
         self.record_texels = np.zeros(0, np.int64)
         self.frames = np.zeros((0, 3, 3), np.float32)
         self.local_directions = np.zeros((0, self.m, self.n, 3), np.float32)
@@ -168,6 +183,29 @@ class TexelIrradianceCache:
         self.radii = np.zeros(0, np.float32)
         self.rays_traced = 0
         self.iterations = 0
+
+    def _free_fractions(self):
+        """(k,) float32: the part of each texel's footprint not touching another object.
+
+        Interpolation cannot draw the line where a box sits on a floor, so texels under an
+        object (FULL) get 0 and those across its outline (PARTIAL) the interpolated light
+        times their free part, probed on a CONTACT_GRID² lattice over the footprint (the
+        brute-force estimate's footprint rays from touching points carry nothing either).
+        """
+        fraction = np.where(self.contact == FULL, 0.0, 1.0).astype(np.float32)
+        rows = np.flatnonzero((self.contact != FREE) & (self.contact != FULL))
+        if not len(rows) or self.contact_probe is None or self.surface.position_dx is None:
+            return fraction
+        steps = (np.arange(CONTACT_GRID) + 0.5) / CONTACT_GRID - 0.5  # ±½ of the footprint
+        a, b = np.meshgrid(steps * FOOTPRINT_WIDTH, steps * FOOTPRINT_WIDTH)
+        a, b = a.reshape(-1), b.reshape(-1)
+        s = self.surface
+        points = (s.positions[rows, None, :] + a[None, :, None] * s.position_dx[rows, None, :]
+                  + b[None, :, None] * s.position_dy[rows, None, :]).reshape(-1, 3)
+        normals = np.repeat(s.geometric_normals[rows], len(a), axis=0)
+        touching = points_in_contact(self.contact_probe, points.astype(np.float32), normals).reshape(len(rows), -1)
+        fraction[rows] = 1.0 - touching.mean(axis=1)
+        return fraction
 
     # --- placement -------------------------------------------------------------------
 
@@ -184,12 +222,16 @@ class TexelIrradianceCache:
         records = IrradianceRecords(self.surface.positions[self.record_texels],
                                     self.surface.shading_normals[self.record_texels], np.zeros((r, 3)),
                                     np.zeros((r, 3, 3)), np.zeros((r, 3, 3)), self._weight_radii())
-        octree = IrradianceOctree(records, self.settings.kappa)
+        octree = IrradianceGrid(records, self.settings.kappa)
         _, weight_sums, _ = octree.query(self.surface.positions, self.surface.shading_normals, self.epsilons, False)
-        return weight_sums > 0.0
+        return (weight_sums > 0.0) | (self.free_fraction == 0.0)
 
-    def place_records_steps(self):
-        """Wavefront placement, as steps (fraction of texels covered yielded)."""
+    def place_records_steps(self, shade):
+        """Wavefront placement, as steps (fraction of texels covered yielded).
+
+        shade: callable(records slice) → (r, M, N, 3) radiance of those records' strata
+        (gathered_radiance or ao_radiance), used to limit radii by the gradient.
+        """
         count = len(self.surface.positions)
         if count == 0:
             return
@@ -209,12 +251,12 @@ class TexelIrradianceCache:
             separation = spacing * self.footprints[candidates]
             cell = float(separation.max())
             keep = _choose_separated(self.surface.positions[candidates].astype(np.float64), separation, cell)
-            self._add_records(candidates[keep])
+            self._add_records(candidates[keep], shade)
             self.iterations += 1
             spacing = max(1, spacing // 2)
             yield float(covered.mean())
 
-    def _add_records(self, rows):
+    def _add_records(self, rows, shade):
         """Trace the strata of new records at texels `rows` and fix their radii."""
         rng = work_item_rng(self.seed, self.stream, 1_000_003 + self.iterations)
         surface, m, n = self.surface, self.m, self.n
@@ -253,6 +295,17 @@ class TexelIrradianceCache:
         self.hit_v = np.concatenate([self.hit_v, v.reshape(shape)])
         self.hit_distances = np.concatenate([self.hit_distances, distance])
         self.dead = np.concatenate([self.dead, dead])
+        # Radiance's limit R ≤ E / |∇t E|: where light changes fast (a shadow's edge seen
+        # across the floor, the wall beside a corner) records shrink until the first-order
+        # term could at most double or cancel their value.
+        new = slice(len(self.raw_radii), len(self.record_texels))
+        radiance = shade(new)
+        irradiance = record_irradiance(radiance).astype(np.float64).mean(axis=1)
+        gradient = translational_gradient_local(radiance, counted).astype(np.float64).mean(axis=2)
+        magnitude = np.linalg.norm(gradient, axis=1)
+        with np.errstate(divide="ignore", invalid="ignore"):
+            limit = np.where(magnitude > 0.0, irradiance / magnitude, np.inf)
+        raw = np.minimum(raw, limit).astype(np.float32)
         self.raw_radii = np.concatenate([self.raw_radii, raw])
         all_rows = self.record_texels
         radii = clamp_validity_radii(self.raw_radii, self.min_radii[all_rows], self.max_radii[all_rows])
@@ -281,20 +334,26 @@ class TexelIrradianceCache:
         irradiance = record_irradiance(radiance)
         if s.gradients:
             distances = np.where(self.dead, np.inf, self.hit_distances)
+            floor = GRADIENT_DISTANCE_FLOOR * self.min_radii[rows]
+            distances = np.maximum(distances, floor[:, None, None])
             rotational = gradients_to_world(rotational_gradient_local(self.local_directions, radiance), self.frames)
             translational = gradients_to_world(translational_gradient_local(radiance, distances), self.frames)
-            translational = guard_translational_gradients(translational, irradiance, self.raw_radii, self.radii,
-                                                          self.min_radii[rows], distances, s.gradient_guard)
+            # Every record's first-order term is limited, not only those raised to R_min:
+            # a record near a corner meets the adjacent wall at tiny distances, and 1/d
+            # gradients there would throw texels at its rim far off (raw radius 0 marks
+            # every record as raised for the guard).
+            translational = guard_translational_gradients(translational, irradiance, np.zeros_like(self.radii),
+                                                          self.radii, self.min_radii[rows], distances, s.gradient_guard)
         else:
             rotational = translational = np.zeros((len(rows), 3, 3), np.float32)
         records = IrradianceRecords(self.surface.positions[rows], self.surface.shading_normals[rows], irradiance,
                                     rotational, translational, self._weight_radii())
-        octree = IrradianceOctree(records, s.kappa)
+        octree = IrradianceGrid(records, s.kappa)
         values, weight_sums, _ = octree.query(self.surface.positions, self.surface.shading_normals, self.epsilons,
                                               s.gradients)
-        if not np.all(weight_sums > 0.0):
+        if not np.all((weight_sums > 0.0) | (self.free_fraction == 0.0)):
             raise FloatingPointError("irradiance cache left texels uncovered")
-        return np.maximum(values, 0.0)
+        return np.maximum(values, 0.0) * self.free_fraction[:, None]
 
     def ao_radiance(self, distance: float):
         """(r, M, N, 3) float32: 1 where a stratum is open within `distance` (≤ 0: no
@@ -302,20 +361,22 @@ class TexelIrradianceCache:
         open_sky = ~self.dead & ((self.hit_triangles < 0) | (self.hit_distances > distance) | (distance <= 0.0))
         return np.repeat(open_sky[..., None].astype(np.float32), 3, axis=-1)
 
-    def gathered_radiance(self, hit_light, level: int, seed_offset: int = 0):
-        """(r, M, N, 3) float64 ρ · B_level at every stratum's hit (0 for misses and dead
-        strata), evaluated in chunks on the tracer's pool."""
-        shape = self.hit_triangles.shape
-        triangle = self.hit_triangles.reshape(-1)
+    def gathered_radiance(self, hit_light, level: int, seed_offset: int = 0, records=slice(None)):
+        """(r, M, N, 3) float64 ρ · B_level at the strata hits of `records` (0 for misses
+        and dead strata), evaluated in chunks on the tracer's pool."""
+        shape = self.hit_triangles[records].shape
+        triangle = self.hit_triangles[records].reshape(-1)
         rows = np.flatnonzero(triangle >= 0)
-        directions = self.world_directions().reshape(-1, 3)
-        u, v, t = self.hit_u.reshape(-1), self.hit_v.reshape(-1), self.hit_distances.reshape(-1)
+        directions = strata_to_world(self.local_directions[records], self.frames[records]).reshape(-1, 3)
+        u, v = self.hit_u[records].reshape(-1), self.hit_v[records].reshape(-1)
+        t = self.hit_distances[records].reshape(-1)
         out = np.zeros((len(triangle), 3))
         chunks = [rows[i:i + SHADE_CHUNK] for i in range(0, len(rows), SHADE_CHUNK)]
 
         def shade(number):
             part = chunks[number]
-            rng = work_item_rng(self.seed, self.stream, 2_000_003 + 7919 * seed_offset + number)
+            first = 0 if records.start is None else records.start
+            rng = work_item_rng(self.seed, self.stream, 2_000_003 + 7919 * seed_offset + 104_729 * first + number)
             return hit_light.outgoing(triangle[part], u[part].astype(np.float64), v[part].astype(np.float64),
                                       directions[part], level, rng, t[part])
 

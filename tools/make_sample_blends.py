@@ -1,8 +1,9 @@
 """Regenerate the sample scenes in sample_blends/ (run with the venv's python).
 
 courtyard.blend: an open scene (ground, boxes resting on it, a sphere, a cylinder, an arch)
-under the default world, the kind of exterior a lightmap is baked for.
-room.blend: a closed Cornell-style room with two boxes, for enclosed light.
+under a sky and a sun, the kind of exterior a lightmap is baked for.
+room.blend: a closed Cornell-style room with two boxes, lit by a ceiling area light, for
+enclosed light (AO and indirect light bounce around in it).
 """
 
 import math
@@ -35,6 +36,17 @@ def add(kind, name, **kwargs):
     return obj
 
 
+def add_light(kind, name, location, rotation=(0.0, 0.0, 0.0), **settings):
+    data = bpy.data.lights.new(name, kind)
+    for key, value in settings.items():
+        setattr(data, key, value)
+    light = bpy.data.objects.new(name, data)
+    bpy.context.scene.collection.objects.link(light)
+    light.location = location
+    light.rotation_euler = rotation
+    return light
+
+
 def courtyard():
     reset()
     add("plane", "Ground", size=12)
@@ -61,6 +73,8 @@ def courtyard():
     bpy.context.view_layer.objects.active = arch
     bpy.ops.object.join()
     arch.name = "Arch"
+    add_light("SUN", "Sun", (0.0, 0.0, 10.0), (math.radians(40), math.radians(15), math.radians(30)),
+              energy=3.0, angle=math.radians(2.0))
     bpy.ops.wm.save_as_mainfile(filepath=os.path.join(OUT, "courtyard.blend"), compress=True)
 
 
@@ -78,6 +92,7 @@ def room():
     tall.rotation_euler = (0, 0, math.radians(18))
     short = add("cube", "ShortBox", size=1.0, location=(0.8, -0.6, 0.5))
     short.rotation_euler = (0, 0, math.radians(-17))
+    add_light("AREA", "CeilingLight", (0.0, 0.0, 3.95), energy=200.0, size=1.0)
     bpy.ops.wm.save_as_mainfile(filepath=os.path.join(OUT, "room.blend"), compress=True)
 
 
