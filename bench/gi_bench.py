@@ -67,6 +67,8 @@ RUN_SEED = 0
 # down) while its repeats fit in this many seconds, at most REPEATS times.
 REPEATS = 3
 REPEAT_BUDGET = 4.0
+# ... and once more, after waiting for the CPU, when the fastest saw other jobs and took at most this long.
+DISTURBED_RETRY = 6.0
 IDLE_WAIT_BUDGET = 20.0
 # Targets.
 TARGET_BRUTE_VS_CYCLES = 1.0
@@ -294,13 +296,14 @@ def gibake_once(settings, targets):
 
 def repeated(run_once):
     """Run `run_once()` → (seconds, pixels, info) once, then again while the repeats fit in
-    REPEAT_BUDGET (at most REPEATS); the fastest counts.  Returns (best, [seconds...])."""
+    REPEAT_BUDGET (at most REPEATS), and once more if the fastest shared the CPU with other
+    jobs and took at most DISTURBED_RETRY; the fastest counts.  Returns (best, [seconds...])."""
     wait_for_idle()
     runs = [run_once()]
     while len(runs) < REPEATS and runs[0][0] * (len(runs) + 1) <= REPEAT_BUDGET:
         runs.append(run_once())
     best = min(runs, key=lambda r: r[0])
-    if best[2]["foreign_cpu"] > IDLE_FOREIGN and best[0] * (len(runs) + 1) <= 2 * REPEAT_BUDGET:
+    if best[2]["foreign_cpu"] > IDLE_FOREIGN and best[0] <= DISTURBED_RETRY:
         wait_for_idle()
         runs.append(run_once())
         best = min(runs, key=lambda r: r[0])
