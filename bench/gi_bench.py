@@ -91,6 +91,8 @@ SWEEPS = (
     Sweep("ic rays", "ic", {"kappa": 1.0, "gradients": True}, "samples", (256, 512, 1024, 2048, 4096)),
     Sweep("ic rays, no gradients", "ic", {"kappa": 1.0, "gradients": False}, "samples",
           (256, 512, 1024, 2048, 4096)),
+    # ic keeps direct light per texel, at 128 footprint rays unless told: its noise floor.
+    Sweep("ic direct rays", "ic", {"samples": 1024, "kappa": 1.0, "gradients": True}, "direct_samples", (512, 2048)),
 )
 # --quick: development settings (minutes → seconds), never for numbers.
 QUICK = {"cycles": (4, 16), "reference": 64, "values": 2}
@@ -421,7 +423,7 @@ def point_settings(sweep, value):
 
 
 def point_label(sweep, value):
-    names = {"samples": "spp" if sweep.method != "ic" else "rays", "kappa": "κ"}
+    names = {"samples": "spp" if sweep.method != "ic" else "rays", "kappa": "κ", "direct_samples": "direct"}
     return f"{names.get(sweep.swept, sweep.swept)}={value:g}" if isinstance(value, float) else \
         f"{names.get(sweep.swept, sweep.swept)}={value}"
 
