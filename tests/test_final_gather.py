@@ -1,0 +1,121 @@
+"""The final gather (method 'brute') against the path-traced reference (method 'path').
+
+Both estimate the same k-bounce light; the gather looks B_{k−1} up in the lightmaps of the
+pass before (core.gather), which blurs it over about a texel of the hit surface.  Hits
+nearer than NEAR_HIT_TEXELS of that surface's texels are evaluated on the spot instead.
+"""
+
+import numpy as np
+import pytest
+
+from gibake.core import gather
+from gibake.core.bake import BakeSettings, SceneLights, bake
+from gibake.core.lights import EmissiveTriangles
+
+from gi_scenes import bake_pixels, box_on_floor
+from scenes import box, floor, geometry_of
+
+
+def _relative_errors(ours, reference):
+    """Per object: (mean signed relative difference, relative RMSE) over shared texels."""
+    out = []
+    for a, b in zip(ours, reference):
+        both = (a[..., 3] == 1) & (b[..., 3] == 1)
+        d = a[..., :3][both] - b[..., :3][both]
+        scale = b[..., :3][both].mean()
+        out.append((d.mean() / scale, np.sqrt((d ** 2).mean()) / scale))
+    return out
+
+
+def test_final_gather_matches_the_path_tracer_on_a_box_on_a_floor():
+    # Sun and sky, two bounces, 48² texels.  Measured (path tracer at 2048 samples as the
+    # reference): mean +0.01 % (floor), +0.08 % (box) at 256 samples.  The bound, 1 %, is
+    # several times the standard error of the means (≈ 0.15 % for the floor, whose
+    # indirect light is small and noisy).
+    geometry, lights = box_on_floor()
+    reference, _ = bake_pixels(geometry, lights, lighting="indirect", method="path", resolution=48, samples=1024,
+                               bounces=2)
+    gathered, _ = bake_pixels(geometry, lights, lighting="indirect", method="brute", resolution=48, samples=256,
+                              bounces=2)
+    for mean, _ in _relative_errors(gathered, reference):
+        assert abs(mean) < 0.01, mean
+
+
+def test_near_hits_are_evaluated_not_looked_up():
+    # Without the near-hit rule the box's faces, which look at the floor right beside
+    # them, read the floor's lightmap smeared across the box's shadow line; with it they
+    # agree with the path tracer.  The price is noise where the rule applies: the floor's
+    # own near hits (the box's base) take one light sample each instead of a texel mean
+    # (measured relative RMSE, floor: 0.050 with the rule, 0.042 without).
+    geometry, lights = box_on_floor()
+    reference, _ = bake_pixels(geometry, lights, lighting="indirect", method="path", resolution=24, samples=2048,
+                               bounces=1)
+    with_rule, _ = bake_pixels(geometry, lights, lighting="indirect", method="brute", resolution=24, samples=2048,
+                               bounces=1)
+    saved = gather.NEAR_HIT_TEXELS
+    try:
+        gather.NEAR_HIT_TEXELS = 0.0
+        lookup_only, _ = bake_pixels(geometry, lights, lighting="indirect", method="brute", resolution=24,
+                                     samples=2048, bounces=1)
+    finally:
+        gather.NEAR_HIT_TEXELS = saved
+    (_, rule_floor), (_, rule_box) = _relative_errors(with_rule, reference)
+    (_, lookup_floor), (_, lookup_box) = _relative_errors(lookup_only, reference)
+    assert rule_box < 0.6 * lookup_box, (rule_box, lookup_box)
+    assert rule_floor < 1.5 * lookup_floor, (rule_floor, lookup_floor)
+
+
+def test_hits_on_objects_that_are_not_baked_are_evaluated_on_the_spot():
+    # Only the floor is baked; the box that lights it by reflection has no lightmap, so
+    # every hit on it is evaluated by next-event estimation plus one continuing ray.
+    geometry, lights = box_on_floor()
+    geometry.instances[1].is_target = False
+    targets = [0]
+
+    def floor_light(method, samples):
+        settings = BakeSettings(lighting="indirect", method=method, resolution=32, samples=samples, bounces=2,
+                                margin=0)
+        return bake(geometry, targets, settings, scene_lights=lights).lightmaps[0].pixels
+
+    (mean, _), = _relative_errors([floor_light("brute", 512)], [floor_light("path", 1024)])
+    assert abs(mean) < 0.015, mean
+
+
+@pytest.mark.parametrize("method", ["brute", "path", "ic"])
+def test_closed_emissive_box_over_every_texel(method):
+    # Inside a closed box of emission Le and albedo ρ: Le (1 − ρ^(k+1)) / (1 − ρ) after k
+    # bounces (REFERENCE.md §3), at every texel, edges included (MIS keeps the estimate
+    # next to the adjacent walls bounded).  Measured at 128 samples (ic: 1024 rays per
+    # record, 128 per texel for the direct part): mean within 0.2 %, per-texel std
+    # 1.0–1.9 % for every method.  Bounds: 0.5 % on the mean (> 5 standard errors over
+    # 576 texels), 3 % on the std.
+    from test_direct_analytic import inward_box
+
+    le, rho = 0.5, 0.6
+    inst = inward_box(le, rho)
+    geometry = geometry_of(inst)
+    lights = SceneLights([EmissiveTriangles.from_geometry(geometry)], None)
+    for bounces in (1, 3):
+        settings = BakeSettings(lighting="full", method=method, resolution=24, margin=0, bounces=bounces,
+                                samples=1024 if method == "ic" else 128)
+        pixels = bake(geometry, [0], settings, scene_lights=lights).lightmaps[0].pixels
+        values = pixels[..., 0][pixels[..., 3] == 1]
+        expected = le * (1 - rho ** (bounces + 1)) / (1 - rho)
+        assert abs(values.mean() / expected - 1.0) < 0.005, (bounces, values.mean() / expected)
+        assert values.std() / expected < 0.03, (bounces, values.std() / expected)
+
+
+def test_the_lookup_blends_texel_centres_bilinearly():
+    image = np.zeros((2, 2, 3), np.float32)
+    image[0, 1] = 1.0  # row 0 = v near 0, column 1 = u near 1
+    uv = np.array([[0.75, 0.25], [0.5, 0.25], [0.25, 0.75], [0.0, 0.0], [1.0, 1.0]])
+    values = gather.bilinear(image, uv)[:, 0]
+    np.testing.assert_allclose(values, [1.0, 0.5, 0.0, 0.0, 0.0], atol=1e-6)
+
+
+def test_zero_uv_area_triangles_are_never_looked_up():
+    inst = floor("Floor", is_target=True)
+    inst.corner_uvs[1] = inst.corner_uvs[1][[0, 0, 0]]  # second triangle collapsed in UV
+    geometry = geometry_of(inst, box("Box", (-0.5, -0.5, 0), (0.5, 0.5, 1)))
+    lookup = gather.LightmapLookup(geometry, [0], [inst.corner_uvs], [16])
+    assert np.isfinite(lookup.texel_size[0]) and np.isinf(lookup.texel_size[1])

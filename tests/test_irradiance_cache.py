@@ -1,0 +1,209 @@
+"""The irradiance cache (method 'ic') end to end: accuracy, leaks, stability, determinism.
+
+References are the path tracer ('path') or brute force at many samples; the bounds are
+the measured errors with a margin, each stated where it is asserted.
+"""
+
+import json
+import os
+
+import numpy as np
+import pytest
+
+from gibake.core.bake import BakeSettings, SceneLights, bake
+from gibake.core.geometry import MeshInstance
+from gibake.core.lights import WorldLight
+
+from gi_scenes import bake_pixels, box_on_floor, covered
+from scenes import floor, geometry_of, quad
+
+RES = 48
+
+
+def _errors(ours, reference):
+    out = []
+    for a, b in zip(ours, reference):
+        both = (a[..., 3] == 1) & (b[..., 3] == 1)
+        d = a[..., :3][both] - b[..., :3][both]
+        scale = b[..., :3][both].mean()
+        out.append((d.mean() / scale, np.sqrt((d ** 2).mean()) / scale))
+    return out
+
+
+@pytest.fixture(scope="module")
+def path_reference():
+    geometry, lights = box_on_floor()
+    pixels, _ = bake_pixels(geometry, lights, lighting="indirect", method="path", resolution=RES, samples=2048,
+                            bounces=2)
+    return pixels
+
+
+def test_cache_matches_the_path_tracer_and_gradients_reduce_its_error(path_reference):
+    # Measured at 1024 rays per record (345 records for 4100 texels), relative to the
+    # mean: floor mean −1.1 %, RMSE 8.0 % (the reference's own noise is ~4 % of that);
+    # box −0.04 %, 3.5 %.  Without gradients, at the same records: RMSE 23 % and 10 %.
+    geometry, lights = box_on_floor()
+    cached, result = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=RES,
+                                 samples=1024, bounces=2)
+    flat, flat_result = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=RES,
+                                    samples=1024, bounces=2, gradients=False)
+    assert result.cache["records"] == flat_result.cache["records"]
+    assert result.cache["records"] < 0.15 * sum(covered(p).shape[0] for p in cached)
+    (floor_mean, floor_rmse), (box_mean, box_rmse) = _errors(cached, path_reference)
+    assert abs(floor_mean) < 0.025 and abs(box_mean) < 0.015, (floor_mean, box_mean)
+    assert floor_rmse < 0.12 and box_rmse < 0.06, (floor_rmse, box_rmse)
+    (_, flat_floor), (_, flat_box) = _errors(flat, path_reference)
+    assert floor_rmse < 0.6 * flat_floor and box_rmse < 0.6 * flat_box, (floor_rmse, flat_floor, box_rmse, flat_box)
+    for pixels in cached:
+        assert np.all(np.isfinite(pixels)) and pixels[..., :3].min() >= 0.0
+
+
+def test_nothing_leaks_under_a_box_resting_on_the_floor():
+    # Floor texels under the box touch it (core.contact): they get no light at all, as in
+    # brute force and in Cycles, however big the records around them are.
+    geometry, lights = box_on_floor()
+    pixels, _ = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=32, samples=512,
+                            bounces=1)
+    floor_pixels = pixels[0]
+    centres = (np.arange(32) + 0.5) / 32 * 4.0 - 2.0
+    x, y = np.meshgrid(centres, centres)
+    under = (np.abs(x) < 0.4) & (np.abs(y) < 0.4)
+    assert under.sum() > 30
+    assert np.all(floor_pixels[..., :3][under] == 0.0)
+
+
+def test_a_thin_gap_under_a_box_stays_dark():
+    # A box 2 cm above the floor: the floor beneath sees almost only the box's dark
+    # underside.  Records from the lit floor around it must not spread light in (the
+    # radius follows the hit distances, ≈ the gap, and E/|∇t|).  Measured: the light under
+    # the box is 0.15 % of the light around it (brute force at 1024 samples: 0.11 %), so
+    # 1.35 × brute force's there; a leak of the surrounding light would be ≫ 1 %.
+    geometry, lights = box_on_floor(gap=0.02)
+    reference, _ = bake_pixels(geometry, lights, lighting="indirect", method="brute", resolution=32, samples=1024,
+                               bounces=1)
+    cached, _ = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=32, samples=1024,
+                            bounces=1)
+    centres = (np.arange(32) + 0.5) / 32 * 4.0 - 2.0
+    x, y = np.meshgrid(centres, centres)
+    under = (np.abs(x) < 0.35) & (np.abs(y) < 0.35)
+    outside = (np.abs(x) > 0.8) | (np.abs(y) > 0.8)
+    ratio = cached[0][..., :3][under].mean() / reference[0][..., :3][under].mean()
+    assert 0.5 < ratio < 2.0, ratio
+    assert cached[0][..., :3][under].mean() < 0.01 * cached[0][..., :3][outside].mean()
+
+
+def test_same_image_for_one_or_two_threads():
+    geometry, lights = box_on_floor()
+    one, r1 = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=32, samples=256,
+                          bounces=1, threads=1)
+    two, r2 = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=32, samples=256,
+                          bounces=1, threads=2)
+    assert r1.cache == r2.cache
+    for a, b in zip(one, two):
+        np.testing.assert_array_equal(a, b)
+
+
+@pytest.mark.parametrize("scale", [1e-3, 1e4])
+def test_scaled_scenes_give_the_same_image(scale):
+    # Radii, behind-test tolerances and ray offsets all follow the scene's size: the
+    # records (measured 380 / 379 / 381 at scales 1, 1e-3, 1e4) and the image agree.
+    # Light is scale-free (a sun and a sky), so the values must match within noise:
+    # measured within 0.8 % on the means.
+    geometry, lights = box_on_floor()
+    base, base_result = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=RES,
+                                    bounces=1)
+    geometry, lights = box_on_floor(scale=scale)
+    scaled, result = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=RES, bounces=1)
+    assert abs(result.cache["records"] / base_result.cache["records"] - 1.0) < 0.05
+    for a, b in zip(scaled, base):
+        assert abs(covered(a).mean() / covered(b).mean() - 1.0) < 0.02
+
+
+def test_doubling_the_resolution_does_not_double_the_records_of_a_flat_floor():
+    # R_max follows the object's size (core.irradiance_cache.AUTO_MAX_RADIUS_FRACTION), so
+    # a flat floor's records follow its lighting, not its texel count.  Measured floor
+    # records at 32² / 64² / 128²: 184 / 231 / 385 (texels ×4 per step).
+    counts = []
+    for res in (48, 96):
+        geometry, lights = box_on_floor()
+        _, result = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=res, samples=256,
+                                bounces=1)
+        counts.append(result.cache["objects"]["Floor"]["records"])
+    assert counts[1] < 2.0 * counts[0], counts
+
+
+def test_cached_ao_is_one_under_an_open_sky_and_close_to_brute_force():
+    geometry = geometry_of(floor("Floor", is_target=True))
+    pixels, _ = bake_pixels(geometry, SceneLights(), lighting="ao", method="ic", resolution=16, samples=512,
+                            ao_distance=1.0)
+    assert np.all(covered(pixels[0]) == 1.0)
+    # Box on a floor, AO distance 1: measured mean +0.005, RMSE 0.014 (floor) and 0.023
+    # (box) at 1024 rays per record, against brute force at 4096 samples.
+    geometry, lights = box_on_floor()
+    reference, _ = bake_pixels(geometry, lights, lighting="ao", method="brute", resolution=64, samples=2048,
+                               ao_distance=1.0)
+    cached, _ = bake_pixels(geometry, lights, lighting="ao", method="ic", resolution=64, samples=1024,
+                            ao_distance=1.0)
+    for a, b in zip(cached, reference):
+        both = (a[..., 3] == 1) & (b[..., 3] == 1)
+        d = a[..., 0][both] - b[..., 0][both]
+        assert abs(d.mean()) < 0.012 and np.sqrt((d ** 2).mean()) < 0.035, (d.mean(), np.sqrt((d ** 2).mean()))
+        assert a[..., 0][both].min() >= 0.0 and a[..., 0][both].max() <= 1.0
+
+
+def test_degenerate_slivers_coincident_faces_and_a_one_texel_chart():
+    geometry, lights = box_on_floor()
+    instances = list(geometry.instances)
+    # A sliver (aspect 1e-6) and a point triangle next to a normal one, one object.
+    points = np.array([[-1.5, -1.5, 0.3], [-0.5, -1.5, 0.3], [-1.0, -1.5 + 1e-6, 0.3], [-1.0, -1.2, 0.3],
+                       [-1.5, -1.0, 0.3], [-0.5, -1.0, 0.3], [-1.0, -0.2, 0.3]], np.float32)
+    triangles = np.array([[0, 1, 2], [3, 3, 3], [4, 5, 6]], np.int32)
+    normals = np.tile(np.array([0, 0, 1], np.float32), (3, 3, 1))
+    uvs = np.array([[[0.1, 0.1], [0.9, 0.1], [0.5, 0.1001]], [[0.5, 0.5]] * 3,
+                    [[0.1, 0.2], [0.9, 0.2], [0.5, 0.9]]], np.float32)
+    instances.append(MeshInstance("Slivers", points, triangles, normals, np.eye(4), uvs, is_target=True))
+    # Two coincident quads and a quad whose whole chart is one texel.
+    corners = [(0.8, 0.8, 0.4), (1.6, 0.8, 0.4), (1.6, 1.6, 0.4), (0.8, 1.6, 0.4)]
+    instances.append(quad("TwinA", corners, [(0, 0), (1, 0), (1, 1), (0, 1)], is_target=True))
+    instances.append(quad("TwinB", corners, [(0, 0), (1, 0), (1, 1), (0, 1)], is_target=True))
+    tiny = [(0.25, 0.25), (0.26, 0.25), (0.26, 0.26), (0.25, 0.26)]
+    instances.append(quad("OneTexel", [(-1.6, 1.0, 0.5), (-0.8, 1.0, 0.5), (-0.8, 1.8, 0.5), (-1.6, 1.8, 0.5)],
+                          tiny, is_target=True))
+    geometry = geometry_of(*instances)
+    settings = BakeSettings(lighting="full", method="ic", resolution=16, samples=256, bounces=1, margin=1)
+    result = bake(geometry, list(range(len(instances))), settings, scene_lights=lights)
+    for lightmap in result.lightmaps:
+        values = lightmap.pixels[..., :3][lightmap.pixels[..., 3] == 1]
+        assert len(values) >= 1, lightmap.name
+        assert np.all(np.isfinite(values)) and values.min() >= 0.0, lightmap.name
+    assert result.cache["objects"]["OneTexel"]["records"] == 1
+
+
+def test_settings_are_checked():
+    from gibake.core.errors import BakeInputError
+
+    for bad in (dict(kappa=0.0), dict(kappa=float("nan")), dict(min_radius=0.0), dict(max_radius=0.5)):
+        with pytest.raises(BakeInputError):
+            BakeSettings(method="ic", **bad).validate()
+
+
+def test_cli_ic_settings_report_and_debug_records(tmp_path):
+    pytest.importorskip("bpy")
+    from gibake.addon.cli import run
+
+    sample = os.path.join(os.path.dirname(__file__), "..", "sample_blends", "room.blend")
+    out, debug = tmp_path / "out", tmp_path / "records"
+    code = run(["bake", sample, "--lighting", "indirect", "--method", "ic", "--resolution", "32", "--samples", "300",
+                "--kappa", "1.5", "--min-radius", "2", "--max-radius", "30", "--no-gradients", "--bounces", "1",
+                "--direct-samples", "16", "--debug-records", str(debug), "--out", str(out), "--quiet"],
+               with_scene=True)
+    assert code == 0
+    report = json.loads((out / "report.json").read_text())
+    assert report["settings"]["kappa"] == 1.5 and report["settings"]["gradients"] is False
+    cache = report["cache"]
+    assert cache["records"] > 0 and 0.0 < cache["hit_rate"] < 1.0
+    per_record = cache["record_rays"] / cache["records"]
+    assert 280 <= per_record <= 300  # M × N strata ≤ the rays asked for (core.irradiance_records)
+    assert sorted(os.listdir(debug)) == sorted(f"{name}_records.png" for name in ("Room", "ShortBox", "TallBox"))
+    assert run(["bake", sample, "--method", "ic", "--kappa", "-1", "--out", str(out), "--quiet"],
+               with_scene=True) == 2
