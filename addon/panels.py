@@ -52,7 +52,11 @@ class GIBAKE_PT_quality(_RenderPanel, bpy.types.Panel):
     def draw(self, context):
         ui = context.scene.gibake
         layout = split_layout(self)
-        layout.prop(ui, "samples")
+        if ui.method == "IC":
+            layout.prop(ui, "record_rays")
+            layout.prop(ui, "direct_samples")
+        else:
+            layout.prop(ui, "samples")
         layout.prop(ui, "size_mode")
         if ui.size_mode == "RESOLUTION":
             layout.prop(ui, "resolution")
@@ -72,6 +76,24 @@ class GIBAKE_PT_quality(_RenderPanel, bpy.types.Panel):
             row.prop(ui, "bounces")
         layout.prop(ui, "seed")
         layout.prop(ui, "threads")
+
+
+class GIBAKE_PT_cache(_RenderPanel, bpy.types.Panel):
+    bl_label = "Irradiance Cache"
+    bl_parent_id = "GIBAKE_PT_main"
+
+    @classmethod
+    def poll(cls, context):
+        return context.scene.gibake.method == "IC"
+
+    def draw(self, context):
+        ui = context.scene.gibake
+        layout = split_layout(self)
+        layout.prop(ui, "kappa")
+        col = layout.column(align=True)
+        col.prop(ui, "min_radius", text="Radius Min")
+        col.prop(ui, "max_radius", text="Max")
+        layout.prop(ui, "use_gradients")
 
 
 class GIBAKE_PT_uv(_RenderPanel, bpy.types.Panel):
@@ -122,4 +144,4 @@ class GIBAKE_PT_object(bpy.types.Panel):
         row.prop(settings, "resolution")
 
 
-classes = (GIBAKE_MT_presets, GIBAKE_PT_main, GIBAKE_PT_quality, GIBAKE_PT_uv, GIBAKE_PT_output, GIBAKE_PT_object)
+classes = (GIBAKE_MT_presets, GIBAKE_PT_main, GIBAKE_PT_quality, GIBAKE_PT_cache, GIBAKE_PT_uv, GIBAKE_PT_output, GIBAKE_PT_object)

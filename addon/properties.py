@@ -14,7 +14,11 @@ LIGHTING_ITEMS = [
     ("FULL", "Full Light", "Direct and indirect light together"),
 ]
 METHOD_ITEMS = [
-    ("BRUTE", "Brute Force", "Monte Carlo reference: every texel traces all its rays"),
+    ("BRUTE", "Brute Force", "Every texel traces all its rays; indirect light by final gathering over the "
+                             "previous bounce's lightmaps"),
+    ("PATH", "Path Tracing", "The converged reference: every texel traces full diffuse paths (slowest)"),
+    ("IC", "Irradiance Cache", "Hemisphere gathers at a few record texels, interpolated everywhere else "
+                               "(indirect light and AO; direct light stays per texel)"),
 ]
 UV_SOURCE_ITEMS = [
     ("AUTO", "Auto", "Use the 'GIBake' UV map if present, else unwrap with xatlas"),
@@ -70,6 +74,21 @@ class GIBakeSceneSettings(bpy.types.PropertyGroup):
         name="Scene Bounces", default=True,
         description="Use Render › Light Paths › Diffuse bounces, as a Cycles bake of this file does")
     bounces: IntProperty(name="Bounces", description="Diffuse bounces of indirect light", default=4, min=0, max=128)
+    # Irradiance cache (method IC); the CLI's --kappa, --min-radius, --max-radius, --gradients.
+    record_rays: IntProperty(name="Rays per Record", description="Hemisphere rays of each cache record",
+                             default=1024, min=16, soft_min=256, soft_max=8192, max=1 << 16)
+    direct_samples: IntProperty(name="Direct Samples",
+                                description="Rays per texel for direct light with the cache (0: 128)",
+                                default=0, min=0, soft_max=4096, max=1 << 20)
+    kappa: FloatProperty(name="Kappa", description="Record weight's κ: larger means smaller records, more of them",
+                         default=2.0, min=0.05, soft_max=8.0, max=100.0)
+    min_radius: FloatProperty(name="Min Radius", description="Smallest record radius, in texels", default=1.5,
+                              min=0.1, soft_max=16.0)
+    max_radius: FloatProperty(name="Max Radius",
+                              description="Largest record radius, in texels (0: 10% of the object's size, "
+                                          "at least 10 × Min Radius)", default=0.0, min=0.0, soft_max=256.0)
+    use_gradients: BoolProperty(name="Gradients", default=True,
+                                description="First-order interpolation with rotational and translational gradients")
     seed: IntProperty(name="Seed", default=0, min=0)
     threads: IntProperty(name="Threads", description="0: all cores", default=0, min=0, max=1024)
 

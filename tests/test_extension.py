@@ -217,3 +217,25 @@ def test_full_light_bake_uses_the_scene_bounces(registered):
     assert bpy.ops.gibake.remove_lightmaps() == {"FINISHED"}
     after = scene_signature()
     assert after["materials"] == before["materials"] and after["slots"] == before["slots"]
+
+
+def test_irradiance_cache_settings_from_the_panel(registered):
+    from gibake.addon.operators import core_settings
+
+    scene = build_scene()
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    scene.collection.objects.link(sun)
+    ui = scene.gibake
+    ui.lighting, ui.method = "INDIRECT", "IC"
+    ui.record_rays, ui.direct_samples, ui.kappa = 400, 16, 1.5
+    ui.min_radius, ui.max_radius, ui.use_gradients = 2.0, 20.0, False
+    settings = core_settings(scene)
+    assert (settings.method, settings.samples, settings.texel_samples) == ("ic", 400, 16)
+    assert (settings.kappa, settings.min_radius, settings.max_radius, settings.gradients) == (1.5, 2.0, 20.0, False)
+    ui.use_scene_bounces, ui.bounces = False, 1
+    assert bpy.ops.gibake.bake() == {"FINISHED"}
+    pixels = np.empty(32 * 32 * 4, np.float32)
+    bpy.data.images["Floor_gibake_indirect"].pixels.foreach_get(pixels)
+    covered = pixels.reshape(-1, 4)[:, 3] == 1.0
+    assert np.all(np.isfinite(pixels)) and pixels.reshape(-1, 4)[covered, 0].mean() > 0.0  # light off the boxes
+    assert bpy.ops.gibake.remove_lightmaps() == {"FINISHED"}
