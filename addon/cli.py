@@ -51,7 +51,7 @@ def build_parser(with_scene: bool) -> argparse.ArgumentParser:
                       help="hemisphere rays per texel; with --method ic, rays per cache record "
                            "(default: 128; ic: 1024)")
     bake.add_argument("--direct-samples", type=int, default=0,
-                      help="rays per texel for direct light (default: --samples; ic: 128)")
+                      help="rays per texel for direct light (default: --samples; ic: 128, or 32 for --lighting indirect)")
     cache = bake.add_argument_group("irradiance cache (--method ic)")
     cache.add_argument("--kappa", type=float, default=2.0,
                        help="κ of the record weight: larger means smaller records, more of them (default: 2)")

@@ -21,6 +21,7 @@ tests/test_final_gather.py measures it against the path-traced reference (core.i
 """
 
 import math
+from dataclasses import dataclass
 
 import numpy as np
 
@@ -99,6 +100,20 @@ def _texel_world_size(geometry, start, stop, triangle_uvs, resolution):
         return np.sqrt(np.where(texel_area > 1e-12, world_area / np.maximum(texel_area, 1e-300), np.inf)).astype(np.float32)
 
 
+def bilinear_taps(uv, width, height):
+    """The 4 texels and weights of a bilinear sample at (m, 2) UVs (texel centres at
+    (i + ½)/w, clamped at the borders): (flat indices (m, 4) int64, weights (m, 4) float32)."""
+    x = np.clip(uv[:, 0] * width - 0.5, 0.0, width - 1.0)
+    y = np.clip(uv[:, 1] * height - 0.5, 0.0, height - 1.0)
+    x0 = np.minimum(x.astype(np.int64), width - 1)
+    y0 = np.minimum(y.astype(np.int64), height - 1)
+    x1, y1 = np.minimum(x0 + 1, width - 1), np.minimum(y0 + 1, height - 1)
+    fx, fy = x - x0, y - y0
+    taps = np.stack([y0 * width + x0, y0 * width + x1, y1 * width + x0, y1 * width + x1], axis=1)
+    weights = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=1)
+    return taps, weights.astype(np.float32)
+
+
 def bilinear(image, uv):
     """Bilinear sample of (h, w, c) float32 `image` at (m, 2) UVs (texel centres at
     (i + ½)/w); clamped at the borders.  Returns (m, c) float64."""
@@ -125,6 +140,29 @@ def lookup_image(texels, values, resolution: int):
     return image
 
 
+@dataclass
+class PreparedHits:
+    """Hits whose light is wanted at several levels (the strata of cache records): what
+    does not change between levels is worked out once.
+
+    looked_up: (a,) rows of hits read from lightmaps, through `taps` (a, 4) int64 into the
+    targets' concatenated flattened images and `weights` (a, 4) float32; evaluated: (b,)
+    rows evaluated on the spot; albedo: (m, 3) float32 at every hit; triangle, u, v,
+    directions: the evaluated hits' own (b,) / (b, 3).
+    """
+
+    count: int
+    looked_up: np.ndarray
+    taps: np.ndarray
+    weights: np.ndarray
+    evaluated: np.ndarray
+    albedo: np.ndarray
+    triangle: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    directions: np.ndarray
+
+
 class HitLight:
     """ρ · B_level at ray hits: the radiance (as E/π) leaving the surfaces rays find.
 
@@ -141,14 +179,61 @@ class HitLight:
         self.world = as_world_light(world)
         self.hemisphere = HemisphereLight(lights, self.world)
         self.levels = []
+        sizes = [r * r for r in lookup.resolutions]
+        self.image_offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+
+    def add_level(self, images):
+        """Append B_j: per target, (res, res, 3) float32 lookup images."""
+        self.levels.append(images)
+        self._flat_levels = None
+
+    def _flat(self, level):
+        if getattr(self, "_flat_levels", None) is None:
+            self._flat_levels = {}
+        if level not in self._flat_levels:
+            self._flat_levels[level] = np.concatenate([image.reshape(-1, 3) for image in self.levels[level]])
+        return self._flat_levels[level]
+
+    def _is_looked_up(self, triangle, distance):
+        on_target = self.lookup.triangle_target[triangle] >= 0
+        if distance is not None:
+            on_target &= distance >= NEAR_HIT_TEXELS * self.lookup.texel_size[triangle]
+        return on_target
+
+    def prepare(self, triangle, u, v, directions, distance):
+        """PreparedHits for hits (triangle (m,) ≥ 0, u, v, distance (m,), directions (m, 3))."""
+        looked = self._is_looked_up(triangle, distance)
+        rows = np.flatnonzero(looked)
+        taps = np.zeros((len(rows), 4), np.int64)
+        weights = np.zeros((len(rows), 4), np.float32)
+        target = self.lookup.triangle_target[triangle[rows]]
+        uv = self.lookup.hit_uvs(triangle[rows], u[rows], v[rows])
+        for number in np.unique(target):
+            part = np.flatnonzero(target == number)
+            res = self.lookup.resolutions[number]
+            taps[part], weights[part] = bilinear_taps(uv[part], res, res)
+            taps[part] += self.image_offsets[number]
+        other = np.flatnonzero(~looked)
+        return PreparedHits(len(triangle), rows, taps, weights, other,
+                            self.geometry.albedo_at(triangle, u, v).astype(np.float32), triangle[other], u[other],
+                            v[other], directions[other])
+
+    def outgoing_prepared(self, hits: PreparedHits, level: int, rng):
+        """(m, 3) float64 ρ · B_level at prepared hits."""
+        values = np.zeros((hits.count, 3))
+        if len(hits.looked_up):
+            flat = self._flat(level)
+            values[hits.looked_up] = np.einsum("ak,akc->ac", hits.weights, flat[hits.taps])
+        if len(hits.evaluated):
+            values[hits.evaluated] = self._evaluated(hits.triangle, hits.u.astype(np.float64),
+                                                     hits.v.astype(np.float64), hits.directions, level, rng)
+        return values * hits.albedo
 
     def outgoing(self, triangle, u, v, directions, level: int, rng, distance=None):
         """(m, 3) float64 ρ(h) · B_level(h) at hits (triangle (m,) ≥ 0, u, v (m,),
         arriving directions (m, 3) float32, hit distances (m,) or None)."""
         values = np.zeros((len(triangle), 3))
-        on_target = self.lookup.triangle_target[triangle] >= 0
-        if distance is not None:
-            on_target &= distance >= NEAR_HIT_TEXELS * self.lookup.texel_size[triangle]
+        on_target = self._is_looked_up(triangle, distance)
         rows = np.flatnonzero(on_target)
         if len(rows):
             values[rows] = self.lookup.lookup(self.levels[level], triangle[rows], u[rows], v[rows])

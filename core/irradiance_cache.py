@@ -183,6 +183,9 @@ class TexelIrradianceCache:
         self.radii = np.zeros(0, np.float32)
         self.rays_traced = 0
         self.iterations = 0
+        # The radiance `shade` gave at placement, (r, M, N, 3): the first pass's, reused.
+        self.placement_radiance = np.zeros((0, self.m, self.n, 3), np.float32)
+        self._prepared = None
 
     def _free_fractions(self):
         """(k,) float32: the part of each texel's footprint not touching another object.
@@ -300,6 +303,7 @@ class TexelIrradianceCache:
         # term could at most double or cancel their value.
         new = slice(len(self.raw_radii), len(self.record_texels))
         radiance = shade(new)
+        self.placement_radiance = np.concatenate([self.placement_radiance, radiance.astype(np.float32)])
         irradiance = record_irradiance(radiance).astype(np.float64).mean(axis=1)
         gradient = translational_gradient_local(radiance, counted).astype(np.float64).mean(axis=2)
         magnitude = np.linalg.norm(gradient, axis=1)
@@ -360,6 +364,40 @@ class TexelIrradianceCache:
         occluder counts, as core.ao), else 0."""
         open_sky = ~self.dead & ((self.hit_triangles < 0) | (self.hit_distances > distance) | (distance <= 0.0))
         return np.repeat(open_sky[..., None].astype(np.float32), 3, axis=-1)
+
+    def _prepared_chunks(self, hit_light):
+        """The hits of every stratum in SHADE_CHUNK pieces, each as core.gather.PreparedHits
+        (lookup taps, albedo), made once after placement: [(flat rows, PreparedHits)]."""
+        if self._prepared is None:
+            triangle = self.hit_triangles.reshape(-1)
+            rows = np.flatnonzero(triangle >= 0)
+            directions = self.world_directions().reshape(-1, 3)
+            u, v = self.hit_u.reshape(-1), self.hit_v.reshape(-1)
+            t = self.hit_distances.reshape(-1)
+            chunks = [rows[i:i + SHADE_CHUNK] for i in range(0, len(rows), SHADE_CHUNK)]
+
+            def prepare(part):
+                return part, hit_light.prepare(triangle[part], u[part].astype(np.float64), v[part].astype(np.float64),
+                                               directions[part], t[part])
+
+            self._prepared = self.tracer.map_in_order(prepare, chunks)
+        return self._prepared
+
+    def radiance_at_level(self, hit_light, level: int):
+        """(r, M, N, 3) float64 ρ · B_level at every stratum's hit (0 for misses and dead
+        strata), from the prepared hits, on the tracer's pool."""
+        if level == 0 and len(self.placement_radiance) == self.record_count:
+            return self.placement_radiance.astype(np.float64)
+        prepared = self._prepared_chunks(hit_light)
+        out = np.zeros((self.hit_triangles.size, 3))
+
+        def shade(number):
+            rng = work_item_rng(self.seed, self.stream, 3_000_017 + 7919 * level + number)
+            return hit_light.outgoing_prepared(prepared[number][1], level, rng)
+
+        for number, value in enumerate(self.tracer.map_in_order(shade, range(len(prepared)))):
+            out[prepared[number][0]] = value
+        return out.reshape(*self.hit_triangles.shape, 3)
 
     def gathered_radiance(self, hit_light, level: int, seed_offset: int = 0, records=slice(None)):
         """(r, M, N, 3) float64 ρ · B_level at the strata hits of `records` (0 for misses

@@ -76,8 +76,9 @@ def test_a_thin_gap_under_a_box_stays_dark():
     # A box 2 cm above the floor: the floor beneath sees almost only the box's dark
     # underside.  Records from the lit floor around it must not spread light in (the
     # radius follows the hit distances, ≈ the gap, and E/|∇t|).  Measured: the light under
-    # the box is 0.15 % of the light around it (brute force at 1024 samples: 0.11 %), so
-    # 1.35 × brute force's there; a leak of the surrounding light would be ≫ 1 %.
+    # the box is 0–0.15 % of the light around it, depending on a few lucky rays through
+    # the gap (brute force at 1024 samples: 0.11 %); a leak of the light around would be
+    # ≫ 1 %.
     geometry, lights = box_on_floor(gap=0.02)
     reference, _ = bake_pixels(geometry, lights, lighting="indirect", method="brute", resolution=32, samples=1024,
                                bounces=1)
@@ -87,9 +88,10 @@ def test_a_thin_gap_under_a_box_stays_dark():
     x, y = np.meshgrid(centres, centres)
     under = (np.abs(x) < 0.35) & (np.abs(y) < 0.35)
     outside = (np.abs(x) > 0.8) | (np.abs(y) > 0.8)
-    ratio = cached[0][..., :3][under].mean() / reference[0][..., :3][under].mean()
-    assert 0.5 < ratio < 2.0, ratio
-    assert cached[0][..., :3][under].mean() < 0.01 * cached[0][..., :3][outside].mean()
+    around = reference[0][..., :3][outside].mean()
+    assert reference[0][..., :3][under].mean() < 0.005 * around  # the scene is what the test says
+    assert 0.0 <= cached[0][..., :3][under].mean() < 0.01 * around
+    assert abs(cached[0][..., :3][outside].mean() / around - 1.0) < 0.05
 
 
 def test_same_image_for_one_or_two_threads():
