@@ -265,6 +265,7 @@ def bake_steps(geometry, target_indices, settings: BakeSettings, result: BakeRes
         else:
             all_values = yield from _per_object_values(settings, tracer, geometry, work, scene_lights, timer,
                                                        should_stop, result.cache)
+        summarize_caches(result.cache)
         for target, values in zip(work, all_values):
             lightmap, texels, res = target.lightmap, target.texels, target.lightmap.resolution
             with timer.stage("post"):
@@ -328,22 +329,33 @@ def _placed_cache(settings, tracer, target, order, timer, stats, progress, hit_l
                                      settings.cache_settings(), settings.seed, 100_003 + order, target.contact_probe)
     if hit_light is None:
         def shade(records):
-            return cache.ao_radiance(settings.ao_distance)[records]
+            return cache.ao_radiance(settings.ao_distance, records)
     else:
         def shade(records):
             return cache.gathered_radiance(hit_light, 0, 0, records)
     yield from _drain(cache.place_records_steps(shade), timer, progress)
-    entry = stats.setdefault("objects", {})
-    entry[target.lightmap.name] = {"records": cache.record_count, "record_rays": int(cache.rays_traced),
-                                   "texels": int(target.texels.count), "iterations": cache.iterations}
-    records = sum(e["records"] for e in entry.values())
-    texel_count = sum(e["texels"] for e in entry.values())
-    stats.update(records=records, record_rays=sum(e["record_rays"] for e in entry.values()),
-                 hit_rate=round(1.0 - records / max(texel_count, 1), 6))
+    stats.setdefault("caches", []).append((target.lightmap.name, cache))
     if settings.debug_records:
         with timer.stage("write"):
             write_record_image(settings.debug_records, target.lightmap.name, cache)
     return cache
+
+
+def summarize_caches(stats):
+    """Replace the caches collected in `stats` by their numbers (the report's "cache"):
+    records, rays, hit rate (texels served by interpolation), seconds per part."""
+    caches = stats.pop("caches", [])
+    if not caches:
+        return
+    objects = {name: {"records": c.record_count, "record_rays": int(c.rays_traced),
+                      "texels": int(len(c.surface.positions)), "iterations": c.iterations}
+               for name, c in caches}
+    records = sum(o["records"] for o in objects.values())
+    texels = sum(o["texels"] for o in objects.values())
+    seconds = {part: round(sum(c.stopwatch.seconds[part] for _, c in caches), 6)
+               for part in caches[0][1].stopwatch.seconds}
+    stats.update(objects=objects, records=records, record_rays=sum(o["record_rays"] for o in objects.values()),
+                 hit_rate=round(1.0 - records / max(texels, 1), 6), seconds=seconds)
 
 
 def write_record_image(folder, name, cache):

@@ -20,6 +20,8 @@ N bounces cost one set of record rays.
 """
 
 import math
+import time
+from contextlib import contextmanager
 from dataclasses import dataclass
 
 import numpy as np
@@ -83,6 +85,44 @@ class CacheSettings:
     gradient_guard: str = "radiance"
     neighbour_clamping: bool = True
     radius_scale: float = WEIGHT_RADIUS_SCALE
+
+
+class _Stopwatch:
+    """Seconds per named part of the cache's work (the benchmark's profile)."""
+
+    def __init__(self):
+        self.seconds = {"trace": 0.0, "shade": 0.0, "records": 0.0, "lookup": 0.0}
+
+    @contextmanager
+    def part(self, name):
+        start = time.perf_counter()
+        try:
+            yield
+        finally:
+            self.seconds[name] += time.perf_counter() - start
+
+
+class _GrowingArray:
+    """Rows appended in batches with amortized doubling: `data` is a view of the rows so
+    far (the wavefront appends a batch per pass; concatenating would copy every pass)."""
+
+    def __init__(self, row_shape, dtype):
+        self._buffer = np.zeros((0, *row_shape), dtype)
+        self._count = 0
+
+    @property
+    def data(self):
+        return self._buffer[:self._count]
+
+    def append(self, rows):
+        rows = np.asarray(rows, dtype=self._buffer.dtype)
+        need = self._count + len(rows)
+        if need > len(self._buffer):
+            grown = np.zeros((max(need, 2 * len(self._buffer)), *self._buffer.shape[1:]), self._buffer.dtype)
+            grown[:self._count] = self.data
+            self._buffer = grown
+        self._buffer[self._count:need] = rows
+        self._count = need
 
 
 def texel_footprints(surface):
@@ -171,21 +211,36 @@ class TexelIrradianceCache:
         self.contact = (texel_contact_states(contact_probe, surface) if contact_probe is not None
                         else np.full(count, FREE, np.int8))
         self.free_fraction = self._free_fractions()
-        self.record_texels = np.zeros(0, np.int64)
-        self.frames = np.zeros((0, 3, 3), np.float32)
-        self.local_directions = np.zeros((0, self.m, self.n, 3), np.float32)
-        self.hit_triangles = np.zeros((0, self.m, self.n), np.int32)
-        self.hit_u = np.zeros((0, self.m, self.n), np.float32)
-        self.hit_v = np.zeros((0, self.m, self.n), np.float32)
-        self.hit_distances = np.zeros((0, self.m, self.n), np.float32)
-        self.dead = np.zeros((0, self.m, self.n), bool)
-        self.raw_radii = np.zeros(0, np.float32)
+        m, n = self.m, self.n
+        self._columns = {
+            "record_texels": _GrowingArray((), np.int64), "frames": _GrowingArray((3, 3), np.float32),
+            "local_directions": _GrowingArray((m, n, 3), np.float32),
+            "hit_triangles": _GrowingArray((m, n), np.int32), "hit_u": _GrowingArray((m, n), np.float32),
+            "hit_v": _GrowingArray((m, n), np.float32), "hit_distances": _GrowingArray((m, n), np.float32),
+            "dead": _GrowingArray((m, n), bool), "raw_radii": _GrowingArray((), np.float32),
+            "placement_radiance": _GrowingArray((m, n, 3), np.float32),
+        }
         self.radii = np.zeros(0, np.float32)
         self.rays_traced = 0
         self.iterations = 0
-        # The radiance `shade` gave at placement, (r, M, N, 3): the first pass's, reused.
-        self.placement_radiance = np.zeros((0, self.m, self.n, 3), np.float32)
         self._prepared = None
+        # trace: record rays; shade: radiance at their hits; records: irradiance,
+        # gradients, radii; lookup: building the grid and querying every texel.
+        self.stopwatch = _Stopwatch()
+
+    # Per record: texel, frame (rows tangent, bitangent, normal), strata directions, hits
+    # (triangle −1: miss or dead), hit distances (inf: miss), dead strata, raw radius and
+    # the radiance `shade` gave at placement (the first pass's, reused).
+    record_texels = property(lambda self: self._columns["record_texels"].data)
+    frames = property(lambda self: self._columns["frames"].data)
+    local_directions = property(lambda self: self._columns["local_directions"].data)
+    hit_triangles = property(lambda self: self._columns["hit_triangles"].data)
+    hit_u = property(lambda self: self._columns["hit_u"].data)
+    hit_v = property(lambda self: self._columns["hit_v"].data)
+    hit_distances = property(lambda self: self._columns["hit_distances"].data)
+    dead = property(lambda self: self._columns["dead"].data)
+    raw_radii = property(lambda self: self._columns["raw_radii"].data)
+    placement_radiance = property(lambda self: self._columns["placement_radiance"].data)
 
     def _free_fractions(self):
         """(k,) float32: the part of each texel's footprint not touching another object.
@@ -225,8 +280,9 @@ class TexelIrradianceCache:
         records = IrradianceRecords(self.surface.positions[self.record_texels],
                                     self.surface.shading_normals[self.record_texels], np.zeros((r, 3)),
                                     np.zeros((r, 3, 3)), np.zeros((r, 3, 3)), self._weight_radii())
-        octree = IrradianceGrid(records, self.settings.kappa)
-        _, weight_sums, _ = octree.query(self.surface.positions, self.surface.shading_normals, self.epsilons, False)
+        with self.stopwatch.part("lookup"):
+            grid = IrradianceGrid(records, self.settings.kappa)
+            _, weight_sums, _ = grid.query(self.surface.positions, self.surface.shading_normals, self.epsilons, False)
         return (weight_sums > 0.0) | (self.free_fraction == 0.0)
 
     def place_records_steps(self, shade):
@@ -281,7 +337,8 @@ class TexelIrradianceCache:
         dead |= touching[:, None, None]
         flat_o = np.repeat(origins, m * n, axis=0)
         flat_d = directions.reshape(-1, 3)
-        triangle, distance, u, v = self.tracer.intersect(flat_o, flat_d, UNBOUNDED, parallel=True)
+        with self.stopwatch.part("trace"):
+            triangle, distance, u, v = self.tracer.intersect(flat_o, flat_d, UNBOUNDED, parallel=True)
         self.rays_traced += len(flat_d)
         shape = (len(rows), m, n)
         triangle = triangle.reshape(shape).astype(np.int32)
@@ -290,27 +347,26 @@ class TexelIrradianceCache:
         raw = record_validity_radii(local, counted, self.settings.radius_method)
         # A record in contact sees nothing: its light is 0 and its reach the smallest.
         raw = np.where(touching, self.min_radii[rows], raw).astype(np.float32)
-        self.record_texels = np.concatenate([self.record_texels, rows])
-        self.frames = np.concatenate([self.frames, frames])
-        self.local_directions = np.concatenate([self.local_directions, local])
-        self.hit_triangles = np.concatenate([self.hit_triangles, np.where(dead, -1, triangle)])
-        self.hit_u = np.concatenate([self.hit_u, u.reshape(shape)])
-        self.hit_v = np.concatenate([self.hit_v, v.reshape(shape)])
-        self.hit_distances = np.concatenate([self.hit_distances, distance])
-        self.dead = np.concatenate([self.dead, dead])
+        columns = self._columns
+        first = len(self.raw_radii)
+        for name, batch in (("record_texels", rows), ("frames", frames), ("local_directions", local),
+                            ("hit_triangles", np.where(dead, -1, triangle)), ("hit_u", u.reshape(shape)),
+                            ("hit_v", v.reshape(shape)), ("hit_distances", distance), ("dead", dead)):
+            columns[name].append(batch)
         # Radiance's limit R ≤ E / |∇t E|: where light changes fast (a shadow's edge seen
         # across the floor, the wall beside a corner) records shrink until the first-order
         # term could at most double or cancel their value.
-        new = slice(len(self.raw_radii), len(self.record_texels))
-        radiance = shade(new)
-        self.placement_radiance = np.concatenate([self.placement_radiance, radiance.astype(np.float32)])
+        new = slice(first, len(self.record_texels))
+        with self.stopwatch.part("shade"):
+            radiance = shade(new)
+        columns["placement_radiance"].append(radiance)
         irradiance = record_irradiance(radiance).astype(np.float64).mean(axis=1)
         gradient = translational_gradient_local(radiance, counted).astype(np.float64).mean(axis=2)
         magnitude = np.linalg.norm(gradient, axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
             limit = np.where(magnitude > 0.0, irradiance / magnitude, np.inf)
         raw = np.minimum(raw, limit).astype(np.float32)
-        self.raw_radii = np.concatenate([self.raw_radii, raw])
+        columns["raw_radii"].append(raw)
         all_rows = self.record_texels
         radii = clamp_validity_radii(self.raw_radii, self.min_radii[all_rows], self.max_radii[all_rows])
         if self.settings.neighbour_clamping:
@@ -333,6 +389,18 @@ class TexelIrradianceCache:
 
         Misses and dead strata must carry 0 (or the world, for AO's open sky).
         """
+        with self.stopwatch.part("records"):
+            records = self._records_from(radiance)
+        with self.stopwatch.part("lookup"):
+            grid = IrradianceGrid(records, self.settings.kappa)
+            values, weight_sums, _ = grid.query(self.surface.positions, self.surface.shading_normals, self.epsilons,
+                                                self.settings.gradients)
+        if not np.all((weight_sums > 0.0) | (self.free_fraction == 0.0)):
+            raise FloatingPointError("irradiance cache left texels uncovered")
+        return np.maximum(values, 0.0) * self.free_fraction[:, None]
+
+    def _records_from(self, radiance):
+        """core.irradiance_records.IrradianceRecords of this radiance (r, M, N, 3)."""
         s = self.settings
         rows = self.record_texels
         irradiance = record_irradiance(radiance)
@@ -350,19 +418,14 @@ class TexelIrradianceCache:
                                                           self.radii, self.min_radii[rows], distances, s.gradient_guard)
         else:
             rotational = translational = np.zeros((len(rows), 3, 3), np.float32)
-        records = IrradianceRecords(self.surface.positions[rows], self.surface.shading_normals[rows], irradiance,
-                                    rotational, translational, self._weight_radii())
-        octree = IrradianceGrid(records, s.kappa)
-        values, weight_sums, _ = octree.query(self.surface.positions, self.surface.shading_normals, self.epsilons,
-                                              s.gradients)
-        if not np.all((weight_sums > 0.0) | (self.free_fraction == 0.0)):
-            raise FloatingPointError("irradiance cache left texels uncovered")
-        return np.maximum(values, 0.0) * self.free_fraction[:, None]
+        return IrradianceRecords(self.surface.positions[rows], self.surface.shading_normals[rows], irradiance,
+                                 rotational, translational, self._weight_radii())
 
-    def ao_radiance(self, distance: float):
-        """(r, M, N, 3) float32: 1 where a stratum is open within `distance` (≤ 0: no
-        occluder counts, as core.ao), else 0."""
-        open_sky = ~self.dead & ((self.hit_triangles < 0) | (self.hit_distances > distance) | (distance <= 0.0))
+    def ao_radiance(self, distance: float, records=slice(None)):
+        """(r, M, N, 3) float32 for `records`: 1 where a stratum is open within `distance`
+        (≤ 0: no occluder counts, as core.ao), else 0."""
+        open_sky = ~self.dead[records] & ((self.hit_triangles[records] < 0) | (self.hit_distances[records] > distance)
+                                          | (distance <= 0.0))
         return np.repeat(open_sky[..., None].astype(np.float32), 3, axis=-1)
 
     def _prepared_chunks(self, hit_light):
@@ -388,6 +451,10 @@ class TexelIrradianceCache:
         strata), from the prepared hits, on the tracer's pool."""
         if level == 0 and len(self.placement_radiance) == self.record_count:
             return self.placement_radiance.astype(np.float64)
+        with self.stopwatch.part("shade"):
+            return self._radiance_at_level(hit_light, level)
+
+    def _radiance_at_level(self, hit_light, level):
         prepared = self._prepared_chunks(hit_light)
         out = np.zeros((self.hit_triangles.size, 3))
 
