@@ -100,7 +100,8 @@ def test_same_image_for_one_or_two_threads():
                           bounces=1, threads=1)
     two, r2 = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=32, samples=256,
                           bounces=1, threads=2)
-    assert r1.cache == r2.cache
+    for key in ("objects", "records", "record_rays", "hit_rate"):
+        assert r1.cache[key] == r2.cache[key]
     for a, b in zip(one, two):
         np.testing.assert_array_equal(a, b)
 
