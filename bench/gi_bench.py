@@ -612,9 +612,15 @@ def _ok(good):
     return "MET" if good else "NOT MET"
 
 
+def _records(run):
+    """Irradiance-cache records of an ic run, when core reports them."""
+    cache = run.get("result", {}).get("cache")
+    return str(cache["records"]) if isinstance(cache, dict) and "records" in cache else ""
+
+
 def print_table(results):
     header = (f"{'scene':<10} {'method':<22} {'setting':<10} {'seconds':>8} {'RMSE':>9} {'relMSE':>10} "
-              f"{'bias':>7} {'×Cycles@RMSE':>12} {'@relMSE':>8} {'other CPU':>9}")
+              f"{'bias':>7} {'×Cycles@RMSE':>12} {'@relMSE':>8} {'other CPU':>9} {'records':>8}")
     print(header)
     print("-" * len(header))
     for scene, data in results["scenes"].items():
@@ -626,14 +632,14 @@ def print_table(results):
                       f"{run['speedup_relmse']:>7.2f}{'*' if run['extrapolated_relmse'] else '×'}")
             shared = "=" if run.get("shared_with") else " "
             print(f"{scene:<10} {run['curve']:<22} {run['label']:<10}{shared}{run['seconds']:>8.2f} {run['rmse']:>9.5f} "
-                  f"{run['relmse']:>10.3e} {run['bias'] * 100:>6.2f}% {sp} {run['foreign_cpu'] * 100:>8.0f}%")
+                  f"{run['relmse']:>10.3e} {run['bias'] * 100:>6.2f}% {sp} {run['foreign_cpu'] * 100:>8.0f}% {_records(run):>8}")
         ref = data["reference"]
         print(f"{scene:<10} {'reference (Cycles)':<22} {'spp=' + str(ref['effective_samples']):<10} "
               f"{sum(ref['seconds']):>9.1f} {ref['noise_rmse']:>9.5f} {ref['noise_relmse']:>10.3e}   "
               f"(its own noise{', cached' if ref['cached'] else ''})")
     print("(bias: (Σ gibake − Σ reference) / Σ reference over the compared texels; ×Cycles: speed-up over Cycles at "
           "equal error, * = extrapolated beyond Cycles' measured range; = the same run as on another curve; other "
-          "CPU: share of the machine other processes used during the fastest repeat)")
+          "CPU: share of the machine other processes used during the fastest repeat; records: ic's cache records)")
     print()
     for scene, data in results["scenes"].items():
         # Per object for Cycles and each method's first curve (all curves in the JSON).
