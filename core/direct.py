@@ -25,7 +25,7 @@ import numpy as np
 from .environment import environment_pdf, sample_environment
 from .lights import (
     AreaLight, EmissiveTriangles, PointLight, SpotLight, SunLight, as_world_light, intersect_area_light,
-    point_radiant_intensity, sample_area_light, sample_emissive_triangles, sample_facing_disk, sample_sphere_cone,
+    point_radiant_intensity, sample_area_light, sample_cone_about, sample_emissive_triangles, sample_facing_disk,
     spot_attenuation,
 )
 from .texel_rays import TexelRays, run_items
@@ -60,12 +60,10 @@ def _light_sample(light, origins, rng):
     if isinstance(light, SunLight):
         toward = -np.asarray(light.direction, dtype=np.float64)
         half = 0.5 * max(light.angle, 0.0)
-        axis = np.broadcast_to(toward, (m, 3))
         if half > 0.0:
-            sin_half = math.sin(half)
-            directions, _, _ = sample_sphere_cone(axis, np.ones(m), sin_half, u1, u2)
+            directions = sample_cone_about(toward, math.cos(half), u1, u2)
         else:
-            directions = np.array(axis)
+            directions = np.array(np.broadcast_to(toward, (m, 3)))
         return directions, np.full(m, UNBOUNDED), np.broadcast_to(light.strength, (m, 3)), None
     if isinstance(light, PointLight):
         centre = np.asarray(light.position, dtype=np.float64)

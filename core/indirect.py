@@ -34,13 +34,17 @@ def _hit_frames(geometry, triangle, u, v, directions):
     Embree's (u, v) weight corners 1 and 2.  Returns (points (m, 3) float32, geometric
     normals (m, 3) float32, shading normals (m, 3) float64).
     """
-    corners = geometry.vertices[geometry.triangles[triangle]].astype(np.float64)
-    w = np.stack([1.0 - u - v, u, v], axis=1).astype(np.float64)
-    points = np.einsum("mc,mcj->mj", w, corners)
-    ground = geometry.geometric_normals[triangle].astype(np.float64)
-    shading = np.einsum("mc,mcj->mj", w, geometry.corner_normals[triangle].astype(np.float64))
-    shading /= np.maximum(np.linalg.norm(shading, axis=1, keepdims=True), 1e-30)
-    facing = np.where(np.einsum("mk,mk->m", ground, directions) > 0.0, -1.0, 1.0)[:, None]
+    corners = geometry.vertices[geometry.triangles[triangle]]  # (m, 3 corners, 3)
+    u = np.asarray(u, dtype=np.float64)[:, None]
+    v = np.asarray(v, dtype=np.float64)[:, None]
+    w = 1.0 - u - v
+    # Written out rather than einsum: for 3-long axes the loops cost 3× less.
+    points = corners[:, 0] * w + corners[:, 1] * u + corners[:, 2] * v
+    normals = geometry.corner_normals[triangle]
+    shading = normals[:, 0] * w + normals[:, 1] * u + normals[:, 2] * v
+    shading /= np.maximum(np.sqrt((shading * shading).sum(axis=1, keepdims=True)), 1e-30)
+    ground = geometry.geometric_normals[triangle]
+    facing = np.where((ground * directions).sum(axis=1) > 0.0, -1.0, 1.0)[:, None]
     return points.astype(np.float32), (ground * facing).astype(np.float32), shading * facing
 
 

@@ -258,6 +258,19 @@ def sample_sphere_cone(to_centre, distance, radius, u1, u2):
     return directions, solid_angle, hit
 
 
+def sample_cone_about(axis, cos_max, u1, u2):
+    """Directions uniform in the cone of half-angle acos(cos_max) about one unit `axis`
+    (3,): (m, 3) float64.  The sun's disk: its frame is built once, not per sample."""
+    from .sampling import orthonormal_basis
+
+    axis = np.asarray(axis, dtype=np.float64)
+    t, b = (x[0].astype(np.float64) for x in orthonormal_basis(axis[None].astype(np.float32)))
+    cos_t = 1.0 - u1 * (1.0 - cos_max)
+    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t * cos_t))
+    phi = (2.0 * math.pi) * u2
+    return (sin_t * np.cos(phi))[:, None] * t + (sin_t * np.sin(phi))[:, None] * b + cos_t[:, None] * axis
+
+
 def sample_area_light(light: AreaLight, u1, u2):
     """Uniform points on the light's surface: (..., 3) float64."""
     if light.shape in ("DISK", "ELLIPSE"):
