@@ -194,15 +194,20 @@ class HitLight:
             self._flat_levels[level] = np.concatenate([image.reshape(-1, 3) for image in self.levels[level]])
         return self._flat_levels[level]
 
-    def _is_looked_up(self, triangle, distance):
+    def _is_looked_up(self, triangle, distance, directions):
+        """(m,) bool: hits read from a lightmap.  Not those on objects without one, nor near
+        hits, nor hits on a face's back: a lightmap holds the light on its front side, and a
+        back-face hit is on the far side of a wall (a ray starting inside coincident or
+        intersecting parts of one object), where the light is the back side's own."""
         on_target = self.lookup.triangle_target[triangle] >= 0
         if distance is not None:
             on_target &= distance >= NEAR_HIT_TEXELS * self.lookup.texel_size[triangle]
-        return on_target
+        front = (self.geometry.geometric_normals[triangle] * directions).sum(axis=1) < 0.0
+        return on_target & front
 
     def prepare(self, triangle, u, v, directions, distance):
         """PreparedHits for hits (triangle (m,) ≥ 0, u, v, distance (m,), directions (m, 3))."""
-        looked = self._is_looked_up(triangle, distance)
+        looked = self._is_looked_up(triangle, distance, directions)
         rows = np.flatnonzero(looked)
         taps = np.zeros((len(rows), 4), np.int64)
         weights = np.zeros((len(rows), 4), np.float32)
@@ -233,7 +238,7 @@ class HitLight:
         """(m, 3) float64 ρ(h) · B_level(h) at hits (triangle (m,) ≥ 0, u, v (m,),
         arriving directions (m, 3) float32, hit distances (m,) or None)."""
         values = np.zeros((len(triangle), 3))
-        on_target = self._is_looked_up(triangle, distance)
+        on_target = self._is_looked_up(triangle, distance, directions)
         rows = np.flatnonzero(on_target)
         if len(rows):
             values[rows] = self.lookup.lookup(self.levels[level], triangle[rows], u[rows], v[rows])
