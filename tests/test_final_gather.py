@@ -119,3 +119,27 @@ def test_zero_uv_area_triangles_are_never_looked_up():
     geometry = geometry_of(inst, box("Box", (-0.5, -0.5, 0), (0.5, 0.5, 1)))
     lookup = gather.LightmapLookup(geometry, [0], [inst.corner_uvs], [16])
     assert np.isfinite(lookup.texel_size[0]) and np.isinf(lookup.texel_size[1])
+
+
+def test_back_faces_are_not_read_from_the_front_sides_lightmap():
+    # A one-sided roof lit from above over a floor: the floor's rays meet the roof's back,
+    # which is dark; its lightmap holds the sunlit front.  Reading it there made the
+    # courtyard's arch (parts meeting inside one object) 1.2 % too bright.  Here nothing
+    # bounces light onto the floor at all (the sun is straight-ish above the roof, there
+    # is no sky), so its indirect light is exactly 0 for both estimators; the lookup
+    # would have given ρ × the sunlit roof × its view factor.
+    from gi_scenes import SUN
+    from gibake.core.lights import SunLight
+
+    ground = floor("Floor", half=2.0, is_target=True)
+    roof = floor("Roof", half=1.0, z=1.0, is_target=True)
+    geometry = geometry_of(ground, roof)
+    sun = SunLight("Sun", np.array([0.0, 0.3, -1.0]) / np.linalg.norm([0.0, 0.3, -1.0]), SUN["strength"], 0.0)
+    lights = SceneLights([sun], None)
+    reference, _ = bake_pixels(geometry, lights, lighting="indirect", method="path", resolution=24, samples=512,
+                               bounces=1)
+    gathered, _ = bake_pixels(geometry, lights, lighting="indirect", method="brute", resolution=24, samples=512,
+                              bounces=1)
+    floor_path, floor_brute = reference[0], gathered[0]
+    assert np.all(floor_path[..., :3] == 0.0)
+    assert np.all(floor_brute[..., :3] == 0.0)
