@@ -64,6 +64,10 @@ SHADE_CHUNK = 65_536
 # otherwise swing every texel the record reaches (closed emissive box: per-texel std
 # 3.6 % → 1.2 %, that of the direct light alone).
 GRADIENT_DISTANCE_FLOOR = 1.0
+# Interpolation points per footprint side for texels across a triangle's edge, and how
+# far (barycentric) they stay inside it.
+EDGE_GRID = 3
+EDGE_INSET = 1e-5
 # Probes per footprint side for the free part of texels across a contact outline.
 CONTACT_GRID = 4
 
@@ -85,6 +89,16 @@ class CacheSettings:
     gradient_guard: str = "radiance"
     neighbour_clamping: bool = True
     radius_scale: float = WEIGHT_RADIUS_SCALE
+
+
+def _mirror_repeat(x, limit):
+    """NumPy twin of core.ray_kernels._mirror_repeat (Cycles' bake_clamp_mirror_repeat)."""
+    limit = np.maximum(limit, 1e-12)
+    scaled = x / limit
+    whole = np.floor(scaled)
+    frac = scaled - whole
+    frac = np.where(whole.astype(np.int64) & 1, 1.0 - frac, frac)
+    return frac * limit
 
 
 class _Stopwatch:
@@ -211,6 +225,9 @@ class TexelIrradianceCache:
         self.contact = (texel_contact_states(contact_probe, surface) if contact_probe is not None
                         else np.full(count, FREE, np.int8))
         self.free_fraction = self._free_fractions()
+        self.edge_rows, self.edge_points, self.edge_normals = self._edge_footprints()
+        self.edge_index = np.full(count, -1, np.int64)
+        self.edge_index[self.edge_rows] = np.arange(len(self.edge_rows))
         m, n = self.m, self.n
         self._columns = {
             "record_texels": _GrowingArray((), np.int64), "frames": _GrowingArray((3, 3), np.float32),
@@ -241,6 +258,39 @@ class TexelIrradianceCache:
     dead = property(lambda self: self._columns["dead"].data)
     raw_radii = property(lambda self: self._columns["raw_radii"].data)
     placement_radiance = property(lambda self: self._columns["placement_radiance"].data)
+
+    def _edge_footprints(self):
+        """Footprint points of texels whose footprint crosses their triangle's edge.
+
+        A texel's value is the mean over its footprint (core.texels: ±¼ texel, folded back
+        into the triangle by Cycles' mirror repeat), and at a chart's border the texel's
+        centre lies on the edge, often a room's corner where indirect light is darkest:
+        interpolating there alone baked the border ring of room.blend 2.6 % darker than
+        brute force.  Returns (rows (e,), points (e, G², 3) float32, shading normals
+        (e, G², 3) float32) on an EDGE_GRID² lattice over the footprint.
+        """
+        s = self.surface
+        if s.footprint_inside is None:
+            return np.zeros(0, np.int64), np.zeros((0, 1, 3), np.float32), np.zeros((0, 1, 3), np.float32)
+        rows = np.flatnonzero(~s.footprint_inside)
+        steps = ((np.arange(EDGE_GRID) + 0.5) / EDGE_GRID - 0.5) * FOOTPRINT_WIDTH
+        jx, jy = (a.reshape(-1) for a in np.meshgrid(steps, steps))
+        bary = (s.barycentrics[rows, None, :] + jx[None, :, None] * s.bary_dx[rows, None, :]
+                + jy[None, :, None] * s.bary_dy[rows, None, :])  # (e, G², 3)
+        outside = np.any(bary < 0.0, axis=2)
+        u = _mirror_repeat(bary[..., 0], 1.0)
+        v = _mirror_repeat(bary[..., 1], 1.0 - u)
+        folded = np.stack([u, v, 1.0 - u - v], axis=2)
+        bary = np.where(outside[..., None], folded, bary)
+        # Points folded onto an edge (a room's corner line) would start rays in the plane
+        # of the face beyond it, which they hit at t = 0; keep them a hair inside.
+        bary = np.maximum(bary, EDGE_INSET)
+        bary /= bary.sum(axis=2, keepdims=True)
+        corners = s.corners[rows].astype(np.float64)
+        points = np.einsum("ekc,ecj->ekj", bary, corners)
+        normals = np.einsum("ekc,ecj->ekj", bary, s.corner_normals[rows].astype(np.float64))
+        normals /= np.maximum(np.linalg.norm(normals, axis=2, keepdims=True), 1e-30)
+        return rows, points.astype(np.float32), normals.astype(np.float32)
 
     def _free_fractions(self):
         """(k,) float32: the part of each texel's footprint not touching another object.
@@ -336,6 +386,18 @@ class TexelIrradianceCache:
                                                   ground[partial].astype(np.float32))
         dead |= touching[:, None, None]
         flat_o = np.repeat(origins, m * n, axis=0)
+        edge = np.flatnonzero(self.edge_index[rows] >= 0)
+        if len(edge):
+            # A record on an edge texel gathers over the texel's footprint, as brute force
+            # does, not from the texel's centre on the edge: its strata start at the
+            # footprint's points in turn (a random rotation of the order per record).
+            points = self.edge_points[self.edge_index[rows[edge]]]  # (e, G², 3)
+            g2 = points.shape[1]
+            turn = rng.integers(0, g2, len(edge))
+            pick = (np.arange(m * n)[None, :] + turn[:, None]) % g2  # (e, M·N)
+            starts = np.take_along_axis(points, pick[..., None], axis=1).reshape(-1, 3)
+            faces = np.repeat(ground[edge], m * n, axis=0)
+            flat_o.reshape(len(rows), m * n, 3)[edge] = offset_ray_origin(starts, faces).reshape(len(edge), m * n, 3)
         flat_d = directions.reshape(-1, 3)
         with self.stopwatch.part("trace"):
             triangle, distance, u, v = self.tracer.intersect(flat_o, flat_d, UNBOUNDED, parallel=True)
@@ -395,6 +457,16 @@ class TexelIrradianceCache:
             grid = IrradianceGrid(records, self.settings.kappa)
             values, weight_sums, _ = grid.query(self.surface.positions, self.surface.shading_normals, self.epsilons,
                                                 self.settings.gradients)
+            rows = self.edge_rows
+            if len(rows):
+                e, k = self.edge_points.shape[:2]
+                at, w, _ = grid.query(self.edge_points.reshape(-1, 3), self.edge_normals.reshape(-1, 3),
+                                      np.repeat(self.epsilons[rows], k), self.settings.gradients)
+                # Footprint points no record reaches (coverage was made at texel centres)
+                # are left out; the centre always counts.
+                seen = (w > 0.0).reshape(e, k)
+                total = (np.maximum(at, 0.0).reshape(e, k, 3) * seen[..., None]).sum(axis=1)
+                values[rows] = ((total + np.maximum(values[rows], 0.0)) / (seen.sum(axis=1) + 1)[:, None])
         if not np.all((weight_sums > 0.0) | (self.free_fraction == 0.0)):
             raise FloatingPointError("irradiance cache left texels uncovered")
         return np.maximum(values, 0.0) * self.free_fraction[:, None]

@@ -139,7 +139,7 @@ def test_cached_ao_is_one_under_an_open_sky_and_close_to_brute_force():
     geometry = geometry_of(floor("Floor", is_target=True))
     pixels, _ = bake_pixels(geometry, SceneLights(), lighting="ao", method="ic", resolution=16, samples=512,
                             ao_distance=1.0)
-    assert np.all(covered(pixels[0]) == 1.0)
+    np.testing.assert_allclose(covered(pixels[0]), 1.0, atol=1e-6)  # float rounding of π·Σ/(MN) and back
     # Box on a floor, AO distance 1: measured mean +0.005, RMSE 0.014 (floor) and 0.023
     # (box) at 1024 rays per record, against brute force at 4096 samples.
     geometry, lights = box_on_floor()
