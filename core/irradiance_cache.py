@@ -64,12 +64,10 @@ SHADE_CHUNK = 65_536
 # otherwise swing every texel the record reaches (closed emissive box: per-texel std
 # 3.6 % → 1.2 %, that of the direct light alone).
 GRADIENT_DISTANCE_FLOOR = 1.0
-# Interpolation points per footprint side for texels across a triangle's edge, and how
-# far (barycentric) they stay inside it.
-EDGE_GRID = 3
+# Footprint points per side for texels across a triangle's edge or a contact outline,
+# and how far (barycentric) they stay inside the triangle.
+FOOTPRINT_GRID = 4
 EDGE_INSET = 1e-5
-# Probes per footprint side for the free part of texels across a contact outline.
-CONTACT_GRID = 4
 
 
 @dataclass
@@ -224,10 +222,15 @@ class TexelIrradianceCache:
         self.epsilons = behind_epsilons(self.min_radii)
         self.contact = (texel_contact_states(contact_probe, surface) if contact_probe is not None
                         else np.full(count, FREE, np.int8))
-        self.free_fraction = self._free_fractions()
-        self.edge_rows, self.edge_points, self.edge_normals = self._edge_footprints()
+        self.edge_rows, self.edge_points, self.edge_normals, self.edge_free = self._footprints()
         self.edge_index = np.full(count, -1, np.int64)
         self.edge_index[self.edge_rows] = np.arange(len(self.edge_rows))
+        # The part of each texel's footprint not touching another object: texels under an
+        # object (FULL) get 0, those across its outline the light of their free points
+        # times this (brute force's rays from touching points carry nothing either).
+        self.free_fraction = np.where(self.contact == FULL, 0.0, 1.0).astype(np.float32)
+        self.free_fraction[self.edge_rows] = np.where(self.contact[self.edge_rows] == FULL, 0.0,
+                                                      self.edge_free.mean(axis=1))
         m, n = self.m, self.n
         self._columns = {
             "record_texels": _GrowingArray((), np.int64), "frames": _GrowingArray((3, 3), np.float32),
@@ -259,21 +262,28 @@ class TexelIrradianceCache:
     raw_radii = property(lambda self: self._columns["raw_radii"].data)
     placement_radiance = property(lambda self: self._columns["placement_radiance"].data)
 
-    def _edge_footprints(self):
-        """Footprint points of texels whose footprint crosses their triangle's edge.
+    def _footprints(self):
+        """Footprint points of the texels a single point cannot stand for.
 
         A texel's value is the mean over its footprint (core.texels: ±¼ texel, folded back
-        into the triangle by Cycles' mirror repeat), and at a chart's border the texel's
-        centre lies on the edge, often a room's corner where indirect light is darkest:
-        interpolating there alone baked the border ring of room.blend 2.6 % darker than
-        brute force.  Returns (rows (e,), points (e, G², 3) float32, shading normals
-        (e, G², 3) float32) on an EDGE_GRID² lattice over the footprint.
+        into the triangle by Cycles' mirror repeat).  Two kinds of texels are not well
+        represented by their centre: those across their triangle's edge, whose centre lies
+        on the edge, often a room's corner where indirect light is darkest (interpolating
+        there alone baked room.blend's border ring 1.6 % darker than brute force), and
+        those across a contact outline, part of whose footprint touches another object.
+        For them records gather from, and interpolation averages over, FOOTPRINT_GRID²
+        points of the footprint, leaving out the touching ones.
+        Returns (rows (e,), points (e, G², 3) float32, shading normals (e, G², 3) float32,
+        free (e, G²) bool).
         """
         s = self.surface
+        g2 = FOOTPRINT_GRID * FOOTPRINT_GRID
         if s.footprint_inside is None:
-            return np.zeros(0, np.int64), np.zeros((0, 1, 3), np.float32), np.zeros((0, 1, 3), np.float32)
-        rows = np.flatnonzero(~s.footprint_inside)
-        steps = ((np.arange(EDGE_GRID) + 0.5) / EDGE_GRID - 0.5) * FOOTPRINT_WIDTH
+            return (np.zeros(0, np.int64), np.zeros((0, g2, 3), np.float32), np.zeros((0, g2, 3), np.float32),
+                    np.zeros((0, g2), bool))
+        partial = (self.contact != FREE) & (self.contact != FULL)
+        rows = np.flatnonzero(~s.footprint_inside | partial)
+        steps = ((np.arange(FOOTPRINT_GRID) + 0.5) / FOOTPRINT_GRID - 0.5) * FOOTPRINT_WIDTH
         jx, jy = (a.reshape(-1) for a in np.meshgrid(steps, steps))
         bary = (s.barycentrics[rows, None, :] + jx[None, :, None] * s.bary_dx[rows, None, :]
                 + jy[None, :, None] * s.bary_dy[rows, None, :])  # (e, G², 3)
@@ -286,34 +296,16 @@ class TexelIrradianceCache:
         # of the face beyond it, which they hit at t = 0; keep them a hair inside.
         bary = np.maximum(bary, EDGE_INSET)
         bary /= bary.sum(axis=2, keepdims=True)
-        corners = s.corners[rows].astype(np.float64)
-        points = np.einsum("ekc,ecj->ekj", bary, corners)
+        points = np.einsum("ekc,ecj->ekj", bary, s.corners[rows].astype(np.float64)).astype(np.float32)
         normals = np.einsum("ekc,ecj->ekj", bary, s.corner_normals[rows].astype(np.float64))
         normals /= np.maximum(np.linalg.norm(normals, axis=2, keepdims=True), 1e-30)
-        return rows, points.astype(np.float32), normals.astype(np.float32)
-
-    def _free_fractions(self):
-        """(k,) float32: the part of each texel's footprint not touching another object.
-
-        Interpolation cannot draw the line where a box sits on a floor, so texels under an
-        object (FULL) get 0 and those across its outline (PARTIAL) the interpolated light
-        times their free part, probed on a CONTACT_GRID² lattice over the footprint (the
-        brute-force estimate's footprint rays from touching points carry nothing either).
-        """
-        fraction = np.where(self.contact == FULL, 0.0, 1.0).astype(np.float32)
-        rows = np.flatnonzero((self.contact != FREE) & (self.contact != FULL))
-        if not len(rows) or self.contact_probe is None or self.surface.position_dx is None:
-            return fraction
-        steps = (np.arange(CONTACT_GRID) + 0.5) / CONTACT_GRID - 0.5  # ±½ of the footprint
-        a, b = np.meshgrid(steps * FOOTPRINT_WIDTH, steps * FOOTPRINT_WIDTH)
-        a, b = a.reshape(-1), b.reshape(-1)
-        s = self.surface
-        points = (s.positions[rows, None, :] + a[None, :, None] * s.position_dx[rows, None, :]
-                  + b[None, :, None] * s.position_dy[rows, None, :]).reshape(-1, 3)
-        normals = np.repeat(s.geometric_normals[rows], len(a), axis=0)
-        touching = points_in_contact(self.contact_probe, points.astype(np.float32), normals).reshape(len(rows), -1)
-        fraction[rows] = 1.0 - touching.mean(axis=1)
-        return fraction
+        free = np.ones((len(rows), g2), bool)
+        touching_rows = np.flatnonzero(partial[rows])
+        if len(touching_rows) and self.contact_probe is not None:
+            faces = np.repeat(s.geometric_normals[rows[touching_rows]], g2, axis=0)
+            touching = points_in_contact(self.contact_probe, points[touching_rows].reshape(-1, 3), faces)
+            free[touching_rows] = ~touching.reshape(len(touching_rows), g2)
+        return rows, points, normals.astype(np.float32), free
 
     # --- placement -------------------------------------------------------------------
 
@@ -375,26 +367,22 @@ class TexelIrradianceCache:
         directions = strata_to_world(local, frames)
         ground = surface.geometric_normals[rows]
         origins = offset_ray_origin(surface.positions[rows], ground)
-        # Strata below the geometric surface (smooth shading) and records touching another
-        # object carry no light; they are left out of the radius too.
+        # Strata below the geometric surface (smooth shading) carry no light; they are left
+        # out of the radius too.
         dead = np.einsum("rmnk,rk->rmn", directions, ground) <= 0.0
-        state = self.contact[rows]
-        touching = state == FULL
-        partial = np.flatnonzero(state > FREE)
-        if len(partial) and self.contact_probe is not None:
-            touching[partial] = points_in_contact(self.contact_probe, surface.positions[rows[partial]],
-                                                  ground[partial].astype(np.float32))
-        dead |= touching[:, None, None]
         flat_o = np.repeat(origins, m * n, axis=0)
         edge = np.flatnonzero(self.edge_index[rows] >= 0)
         if len(edge):
-            # A record on an edge texel gathers over the texel's footprint, as brute force
-            # does, not from the texel's centre on the edge: its strata start at the
-            # footprint's points in turn (a random rotation of the order per record).
-            points = self.edge_points[self.edge_index[rows[edge]]]  # (e, G², 3)
-            g2 = points.shape[1]
-            turn = rng.integers(0, g2, len(edge))
-            pick = (np.arange(m * n)[None, :] + turn[:, None]) % g2  # (e, M·N)
+            # A record on such a texel gathers over its footprint's free points, as brute
+            # force does, not from the centre: its strata start at them in turn (a random
+            # rotation of the order per record).
+            index = self.edge_index[rows[edge]]
+            points, free = self.edge_points[index], self.edge_free[index]  # (e, G², 3), (e, G²)
+            order = np.argsort(~free, axis=1, kind="stable")  # free points first
+            count_free = np.maximum(free.sum(axis=1), 1)
+            turn = rng.integers(0, 1 << 30, len(edge))
+            pick = (np.arange(m * n)[None, :] + turn[:, None]) % count_free[:, None]
+            pick = np.take_along_axis(order, pick, axis=1)
             starts = np.take_along_axis(points, pick[..., None], axis=1).reshape(-1, 3)
             faces = np.repeat(ground[edge], m * n, axis=0)
             flat_o.reshape(len(rows), m * n, 3)[edge] = offset_ray_origin(starts, faces).reshape(len(edge), m * n, 3)
@@ -407,8 +395,6 @@ class TexelIrradianceCache:
         distance = np.where(triangle >= 0, distance.reshape(shape), np.inf).astype(np.float32)
         counted = np.where(dead, np.inf, distance)
         raw = record_validity_radii(local, counted, self.settings.radius_method)
-        # A record in contact sees nothing: its light is 0 and its reach the smallest.
-        raw = np.where(touching, self.min_radii[rows], raw).astype(np.float32)
         columns = self._columns
         first = len(self.raw_radii)
         for name, batch in (("record_texels", rows), ("frames", frames), ("local_directions", local),
@@ -462,11 +448,13 @@ class TexelIrradianceCache:
                 e, k = self.edge_points.shape[:2]
                 at, w, _ = grid.query(self.edge_points.reshape(-1, 3), self.edge_normals.reshape(-1, 3),
                                       np.repeat(self.epsilons[rows], k), self.settings.gradients)
-                # Footprint points no record reaches (coverage was made at texel centres)
-                # are left out; the centre always counts.
-                seen = (w > 0.0).reshape(e, k)
+                # The mean over the free footprint points some record reaches (coverage was
+                # made at texel centres); the centre's value where none does.
+                seen = (w > 0.0).reshape(e, k) & self.edge_free
                 total = (np.maximum(at, 0.0).reshape(e, k, 3) * seen[..., None]).sum(axis=1)
-                values[rows] = ((total + np.maximum(values[rows], 0.0)) / (seen.sum(axis=1) + 1)[:, None])
+                counted = seen.sum(axis=1)
+                values[rows] = np.where(counted[:, None] > 0, total / np.maximum(counted, 1)[:, None],
+                                        np.maximum(values[rows], 0.0))
         if not np.all((weight_sums > 0.0) | (self.free_fraction == 0.0)):
             raise FloatingPointError("irradiance cache left texels uncovered")
         return np.maximum(values, 0.0) * self.free_fraction[:, None]
