@@ -49,12 +49,12 @@ def build_parser(with_scene: bool) -> argparse.ArgumentParser:
     bake.add_argument("--resolution", type=int, default=256, help="texels per side (default: 256)")
     bake.add_argument("--samples", type=int, default=None,
                       help="hemisphere rays per texel; with --method ic, rays per cache record "
-                           "(default: 128; ic: 1024)")
+                           "(default: 128; ic: 512)")
     bake.add_argument("--direct-samples", type=int, default=0,
                       help="rays per texel for direct light (default: --samples; ic: 128, or 32 for --lighting indirect)")
     cache = bake.add_argument_group("irradiance cache (--method ic)")
-    cache.add_argument("--kappa", type=float, default=2.0,
-                       help="κ of the record weight: larger means smaller records, more of them (default: 2)")
+    cache.add_argument("--kappa", type=float, default=4.0,
+                       help="κ of the record weight: larger means smaller records, more of them (default: 4)")
     cache.add_argument("--min-radius", type=float, default=1.5,
                        help="smallest record radius, in texels (default: 1.5)")
     cache.add_argument("--max-radius", type=float, default=0.0,

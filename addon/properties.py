@@ -76,12 +76,12 @@ class GIBakeSceneSettings(bpy.types.PropertyGroup):
     bounces: IntProperty(name="Bounces", description="Diffuse bounces of indirect light", default=4, min=0, max=128)
     # Irradiance cache (method IC); the CLI's --kappa, --min-radius, --max-radius, --gradients.
     record_rays: IntProperty(name="Rays per Record", description="Hemisphere rays of each cache record",
-                             default=1024, min=16, soft_min=256, soft_max=8192, max=1 << 16)
+                             default=512, min=16, soft_min=256, soft_max=8192, max=1 << 16)
     direct_samples: IntProperty(name="Direct Samples",
                                 description="Rays per texel for direct light with the cache (0: 128; 32 for Indirect Light)",
                                 default=0, min=0, soft_max=4096, max=1 << 20)
     kappa: FloatProperty(name="Kappa", description="Record weight's κ: larger means smaller records, more of them",
-                         default=2.0, min=0.05, soft_max=8.0, max=100.0)
+                         default=4.0, min=0.05, soft_max=8.0, max=100.0)
     min_radius: FloatProperty(name="Min Radius", description="Smallest record radius, in texels", default=1.5,
                               min=0.1, soft_max=16.0)
     max_radius: FloatProperty(name="Max Radius",

@@ -86,13 +86,14 @@ Sweep = namedtuple("Sweep", "label method fixed swept values")
 SWEEPS = (
     Sweep("brute", "brute", {}, "samples", (16, 64, 256, 1024)),
     Sweep("path", "path", {}, "samples", (16, 64, 256, 1024)),
-    Sweep("ic κ", "ic", {"samples": 1024, "gradients": True}, "kappa", (2.0, 1.0, 0.5, 0.25)),
-    Sweep("ic κ, no gradients", "ic", {"samples": 1024, "gradients": False}, "kappa", (2.0, 1.0, 0.5, 0.25)),
-    Sweep("ic rays", "ic", {"kappa": 1.0, "gradients": True}, "samples", (256, 512, 1024, 2048, 4096)),
-    Sweep("ic rays, no gradients", "ic", {"kappa": 1.0, "gradients": False}, "samples",
-          (256, 512, 1024, 2048, 4096)),
+    # κ: larger means smaller records and more of them (the default is 2; Ward's accuracy
+    # a = 0.1–0.25 corresponds to κ = 4–10 with radius scale 1).
+    Sweep("ic κ", "ic", {"samples": 1024, "gradients": True}, "kappa", (1.0, 2.0, 4.0, 8.0)),
+    Sweep("ic κ, no gradients", "ic", {"samples": 1024, "gradients": False}, "kappa", (1.0, 2.0, 4.0, 8.0)),
+    Sweep("ic rays", "ic", {"kappa": 4.0, "gradients": True}, "samples", (256, 512, 1024, 2048)),
+    Sweep("ic rays, no gradients", "ic", {"kappa": 4.0, "gradients": False}, "samples", (256, 512, 1024, 2048)),
     # ic keeps direct light per texel, at 128 footprint rays unless told: its noise floor.
-    Sweep("ic direct rays", "ic", {"samples": 1024, "kappa": 1.0, "gradients": True}, "direct_samples", (512, 2048)),
+    Sweep("ic direct rays", "ic", {"samples": 1024, "kappa": 4.0, "gradients": True}, "direct_samples", (512, 2048)),
 )
 # --quick: development settings (minutes → seconds), never for numbers.
 QUICK = {"cycles": (4, 16), "reference": 64, "values": 2}
@@ -218,6 +219,7 @@ def scene_key(name, targets, resolution, reference_samples):
 
     h = hashlib.sha256()
     h.update(json.dumps({"scene": SCENES[name], "resolution": resolution, "bounces": BOUNCES,
+                         **({"lighting": LIGHTING["name"]} if LIGHTING["name"] != "full" else {}),
                          "samples": reference_samples, "seeds": REFERENCE_SEEDS,
                          "blender": bpy.app.version_string}, sort_keys=True).encode())
     for func in (build_scene, _diffuse_material, common.setup_cycles, common.cycles_bake):
@@ -262,10 +264,17 @@ def active_sweeps(sweeps):
     return active, skipped
 
 
+# What is baked: 'full' (direct + indirect, the default) or 'indirect' (--lighting): the
+# irradiance cache's target is about indirect light, which it interpolates, while its
+# direct light stays per texel like brute force's.
+LIGHTING = {"name": "full", "passes": ("DIRECT", "INDIRECT")}
+LIGHTING_PASSES = {"full": ("DIRECT", "INDIRECT"), "indirect": ("INDIRECT",)}
+
+
 def make_settings(method, values, resolution, threads):
     from gibake.core.bake import BakeSettings
 
-    base = {"lighting": "full", "method": method, "bounces": BOUNCES, "resolution": resolution,
+    base = {"lighting": LIGHTING["name"], "method": method, "bounces": BOUNCES, "resolution": resolution,
             "margin": 0, "seed": RUN_SEED, "threads": threads}
     return BakeSettings(**{**base, **values})
 
@@ -382,7 +391,7 @@ def profile_method(sweep, settings_values, targets, resolution, threads):
 
 def cycles_full(targets, images, samples, seed, repeats=1):
     return common.cycles_bake(targets, images, samples, seed, repeats, bake_type="DIFFUSE",
-                              pass_filter={"DIRECT", "INDIRECT"})
+                              pass_filter=set(LIGHTING["passes"]))
 
 
 def reference_bake(name, targets, images, reference_samples, cache_dir, key):
@@ -758,6 +767,8 @@ def main(argv=None):
     parser.add_argument("--out", default=os.path.join(ROOT, "bench", "results"), help="output folder")
     parser.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES), help="bench scenes")
     parser.add_argument("--resolution", type=int, default=RESOLUTION, help="texels per side (default: %(default)s)")
+    parser.add_argument("--lighting", default="full", choices=sorted(LIGHTING_PASSES),
+                        help="what is baked (default: full); results go to gi_bench[_<lighting>].json/.png")
     parser.add_argument("--reference-samples", type=int, default=REFERENCE_SAMPLES,
                         help="Cycles samples of each of the two reference halves (default: %(default)s)")
     parser.add_argument("--threads", type=int, default=0, help="threads for both bakers (default: all cores)")
@@ -772,10 +783,12 @@ def main(argv=None):
     parser.add_argument("--replot", action="store_true",
                         help="only redraw the table and plot from <out>/gi_bench.json (no baking)")
     args = parser.parse_args(argv)
+    LIGHTING.update(name=args.lighting, passes=LIGHTING_PASSES[args.lighting])
+    stem = "gi_bench" if args.lighting == "full" else f"gi_bench_{args.lighting}"
     if args.replot:
-        with open(os.path.join(args.out, "gi_bench.json"), encoding="utf-8") as f:
+        with open(os.path.join(args.out, f"{stem}.json"), encoding="utf-8") as f:
             results = json.load(f)
-        plot(results, os.path.join(args.out, "gi_bench.png"))
+        plot(results, os.path.join(args.out, f"{stem}.png"))
         print_table(results)
         return 0
 
@@ -797,7 +810,7 @@ def main(argv=None):
     for label, why in skipped:
         log(f"not running '{label}': {why}")
     results = {
-        "settings": {"resolution": args.resolution, "bounces": BOUNCES, "lighting": "full",
+        "settings": {"resolution": args.resolution, "bounces": BOUNCES, "lighting": args.lighting,
                      "cycles_samples": list(cycles_samples), "reference_samples_per_half": reference_samples,
                      "reference_seeds": list(REFERENCE_SEEDS), "run_seed": RUN_SEED, "threads": threads,
                      "uv_map": UV_MAP, "methods": list(METHODS), "quick": bool(args.quick),
@@ -821,10 +834,10 @@ def main(argv=None):
             shutil.rmtree(work_root, ignore_errors=True)
     results["summary"] = summarize(results)
     results["bench_seconds"] = time.perf_counter() - started
-    json_path = os.path.join(args.out, "gi_bench.json")
+    json_path = os.path.join(args.out, f"{stem}.json")
     with open(json_path, "w", encoding="utf-8") as f:
         json.dump(results, f, indent=2, ensure_ascii=False, default=str)
-    png_path = os.path.join(args.out, "gi_bench.png")
+    png_path = os.path.join(args.out, f"{stem}.png")
     plot(results, png_path)
     print_table(results)
     s = results["summary"]

@@ -40,7 +40,7 @@ LIGHTING_MODES = ("ao", "direct", "indirect", "full")
 DEFAULT_IC_DIRECT_SAMPLES = 128
 DEFAULT_IC_INDIRECT_ONLY_DIRECT_SAMPLES = 32
 DEFAULT_SAMPLES = 128
-DEFAULT_IC_RAYS_PER_RECORD = 1024
+DEFAULT_IC_RAYS_PER_RECORD = 512
 
 
 def default_samples(method: str) -> int:
@@ -63,7 +63,7 @@ class BakeSettings:
     bounces: int = 4  # diffuse scatterings of indirect light (Cycles' Diffuse bounce limit)
     # Irradiance caching (method 'ic'): `samples` are rays per record; direct light stays
     # per texel with `direct_samples` footprint rays (0: DEFAULT_IC_DIRECT_SAMPLES).
-    kappa: float = 2.0
+    kappa: float = 4.0
     min_radius: float = 1.5  # R_min in texel footprints
     max_radius: float = 0.0  # R_max in texel footprints; 0: automatic (core.irradiance_cache)
     gradients: bool = True
@@ -396,6 +396,19 @@ def _per_object_values(settings, tracer, geometry, work, scene_lights, timer, sh
     return all_values
 
 
+import os as _os
+INTERMEDIATE_PASS_FRACTION = float(_os.environ.get("IPF", "1"))
+INTERMEDIATE_PASS_MIN_SAMPLES = 16
+
+
+def _pass_samples(samples, bounce, last):
+    """Rays per texel of gather pass `bounce`: the last one shows; earlier ones only feed the
+    next pass's lookups, where each texel's value is averaged with many others'."""
+    if bounce == last:
+        return int(samples)
+    return max(min(int(samples), INTERMEDIATE_PASS_MIN_SAMPLES), int(round(samples * INTERMEDIATE_PASS_FRACTION)))
+
+
 def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, should_stop, result_cache=None):
     """Direct light at every target, then `bounces` final-gather passes (core.gather), each
     looking up the previous pass's lightmaps of all targets: list of (k, 3) values.
@@ -449,7 +462,8 @@ def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, shou
                 continue
             stream = 1 + bounce * len(work) + order
             indirect.append((yield from run(lambda: final_gather_steps(
-                hit_light, target.surface, bounce - 1, settings.samples, settings.seed, stream=stream,
+                hit_light, target.surface, bounce - 1, _pass_samples(settings.samples, bounce, passes - 1),
+                settings.seed, stream=stream,
                 contact_probe=target.contact_probe, should_stop=should_stop),
                 f"bounce {bounce} on {target.lightmap.name}", target.texels.count)))
         light = [d + i for d, i in zip(direct, indirect)]

@@ -53,7 +53,9 @@ SEED_MAX_RADIUS_FACTOR = 10.0
 # seed 2, Mitsuba 0.5, Lightmass 0.8).  Measured on room.blend, indirect, 128², 1024 rays
 # per record (RMSE against brute force at 1024 spp): scale 2 κ 1: 0.069; scale 1 κ 2:
 # 0.0106 (0.024 without gradients); scale 0.5 κ 1: 0.016; minimum-distance radii κ 1:
-# 0.056.  With κ = 2 a record reaches half its radius.
+# 0.056.  The default κ = 4 (a record reaches a quarter of its radius; Ward's accuracy a =
+# 0.25) came out of make bench's indirect sweep on the Cornell room at 128²: at 512 rays
+# per record it beats κ = 2 at 1024 rays in both time and error (bench/README).
 WEIGHT_RADIUS_SCALE = 1.0
 # Record rays traced per batch of the wavefront (memory: ~28 bytes kept per ray).
 BATCH_RAYS = 2_000_000
@@ -78,8 +80,8 @@ class CacheSettings:
     AUTO_MAX_RADIUS_FRACTION); gradients: first-order interpolation; radius_method,
     gradient_guard: see core.irradiance_records."""
 
-    rays_per_record: int = 1024
-    kappa: float = 2.0
+    rays_per_record: int = 512
+    kappa: float = 4.0
     min_radius_texels: float = 1.5
     max_radius_texels: float = 0.0
     gradients: bool = True

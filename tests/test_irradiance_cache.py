@@ -39,23 +39,32 @@ def path_reference():
 
 
 def test_cache_matches_the_path_tracer_and_gradients_reduce_its_error(path_reference):
-    # Measured at 1024 rays per record (345 records for 4100 texels), relative to the
-    # mean: floor mean −1.1 %, RMSE 8.0 % (the reference's own noise is ~4 % of that);
-    # box −0.04 %, 3.5 %.  Without gradients, at the same records: RMSE 23 % and 10 %.
+    # Measured at the defaults (κ 4, 512 rays per record: 1039 records for 4416 texels at
+    # this low resolution), relative to the mean: floor mean +0.3 %, RMSE 5.4 % (the
+    # reference's own noise is a good part of that); box +0.2 %, 2.3 %.  Without gradients,
+    # at the same records: RMSE 9.1 % and 4.4 %.  At κ 2 and 1024 rays (358 records): 8.5 %
+    # and 3.4 % with gradients, 23 % and 10 % without.
     geometry, lights = box_on_floor()
     cached, result = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=RES,
-                                 samples=1024, bounces=2)
+                                 samples=512, bounces=2)
     flat, flat_result = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=RES,
-                                    samples=1024, bounces=2, gradients=False)
+                                    samples=512, bounces=2, gradients=False)
     assert result.cache["records"] == flat_result.cache["records"]
-    assert result.cache["records"] < 0.15 * sum(covered(p).shape[0] for p in cached)
+    assert result.cache["records"] < 0.3 * sum(covered(p).shape[0] for p in cached)
     (floor_mean, floor_rmse), (box_mean, box_rmse) = _errors(cached, path_reference)
-    assert abs(floor_mean) < 0.025 and abs(box_mean) < 0.015, (floor_mean, box_mean)
-    assert floor_rmse < 0.12 and box_rmse < 0.06, (floor_rmse, box_rmse)
+    assert abs(floor_mean) < 0.015 and abs(box_mean) < 0.01, (floor_mean, box_mean)
+    assert floor_rmse < 0.08 and box_rmse < 0.035, (floor_rmse, box_rmse)
     (_, flat_floor), (_, flat_box) = _errors(flat, path_reference)
-    assert floor_rmse < 0.6 * flat_floor and box_rmse < 0.6 * flat_box, (floor_rmse, flat_floor, box_rmse, flat_box)
+    assert floor_rmse < 0.75 * flat_floor and box_rmse < 0.75 * flat_box, (floor_rmse, flat_floor, box_rmse, flat_box)
     for pixels in cached:
         assert np.all(np.isfinite(pixels)) and pixels[..., :3].min() >= 0.0
+    sparse, _ = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=RES, samples=1024,
+                            bounces=2, kappa=2.0)
+    sparse_flat, _ = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=RES, samples=1024,
+                                 bounces=2, kappa=2.0, gradients=False)
+    (_, a), (_, b) = _errors(sparse, path_reference)
+    (_, c), (_, d) = _errors(sparse_flat, path_reference)
+    assert a < 0.6 * c and b < 0.6 * d, (a, c, b, d)
 
 
 def test_nothing_leaks_under_a_box_resting_on_the_floor():
