@@ -11,7 +11,7 @@ surface itself; so does a ray starting on another object's face (core.contact).
 
 import numpy as np
 
-from .texel_rays import TexelRays, run_items
+from .texel_rays import TexelRays, fill_items
 
 # Rays per yielded step: about 0.05–0.2 s on two cores, so a UI driving the steps stays
 # responsive and a cancel lands quickly.
@@ -58,8 +58,4 @@ def ao_brute_force_steps(tracer, surface, samples: int, distance: float, seed: i
             blocked = tracer.occluded(origins, directions, lengths, parallel=False)
         return 1.0 - blocked.reshape(n, samples).mean(axis=1, dtype=np.float64)
 
-    for fraction, results in run_items(tracer, rays, bake_item, should_stop, STEP_RAYS):
-        for texels, value in results:
-            ao[texels] = value
-        yield fraction
-    return ao
+    return (yield from fill_items(tracer, rays, bake_item, ao, should_stop, STEP_RAYS))

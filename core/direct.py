@@ -28,7 +28,7 @@ from .lights import (
     point_radiant_intensity, sample_area_light, sample_cone_about, sample_emissive_triangles, sample_facing_disk,
     spot_attenuation,
 )
-from .texel_rays import TexelRays, run_items
+from .texel_rays import TexelRays, fill_items
 
 STEP_RAYS = 1_000_000
 # Shadow rays stop this fraction short of the light sample, so a light's own surface (or
@@ -287,8 +287,4 @@ def direct_light_steps(tracer, surface, lights, world, samples: int, seed: int =
                                         environment=environment)
         return (total.reshape(n, samples, 3).mean(axis=1) / math.pi).astype(np.float32)
 
-    for fraction, results in run_items(tracer, rays, bake_item, should_stop, STEP_RAYS):
-        for texels, value in results:
-            light_values[texels] = value
-        yield fraction
-    return light_values
+    return (yield from fill_items(tracer, rays, bake_item, light_values, should_stop, STEP_RAYS))

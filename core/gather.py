@@ -31,7 +31,7 @@ from .indirect import _hit_frames
 from .lights import as_world_light
 from .ray_offset import offset_ray_origin
 from .sampling import orthonormal_basis, sample_cosine_hemisphere
-from .texel_rays import TexelRays, run_items
+from .texel_rays import TexelRays, fill_items
 
 STEP_RAYS = 1_000_000
 # Texels of dilation past chart borders in the lookup images: a bilinear tap at a chart's
@@ -304,8 +304,4 @@ def final_gather_steps(hit_light: HitLight, surface, level: int, samples: int, s
         total[rows] = hit_light.outgoing(triangle[hit], u[hit], v[hit], directions[rows], level, rng, distance[hit])
         return total.reshape(n, samples, 3).mean(axis=1).astype(np.float32)
 
-    for fraction, results in run_items(tracer, rays, bake_item, should_stop, STEP_RAYS):
-        for texels, value in results:
-            values[texels] = value
-        yield fraction
-    return values
+    return (yield from fill_items(tracer, rays, bake_item, values, should_stop, STEP_RAYS))

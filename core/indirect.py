@@ -23,7 +23,7 @@ from .direct import UNBOUNDED, HemisphereLight, irradiance_from_lights
 from .lights import as_world_light
 from .ray_offset import offset_ray_origin
 from .sampling import orthonormal_basis, sample_cosine_hemisphere
-from .texel_rays import TexelRays, run_items
+from .texel_rays import TexelRays, fill_items
 
 STEP_RAYS = 500_000
 
@@ -108,8 +108,4 @@ def indirect_light_steps(tracer, geometry, surface, lights, world, samples: int,
                 total[alive] += throughput * hemisphere.along_rays(tracer, ray_o, ray_d, ray_pdf)
         return total.reshape(n, samples, 3).mean(axis=1).astype(np.float32)
 
-    for fraction, results in run_items(tracer, rays, bake_item, should_stop, STEP_RAYS):
-        for texels, value in results:
-            values[texels] = value
-        yield fraction
-    return values
+    return (yield from fill_items(tracer, rays, bake_item, values, should_stop, STEP_RAYS))

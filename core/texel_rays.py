@@ -162,3 +162,13 @@ def run_items(tracer, rays: TexelRays, bake_item, should_stop=None, step_rays=2_
             ready = []
         if should_stop is not None and should_stop():
             raise BakeCancelled("bake cancelled")
+
+
+def fill_items(tracer, rays: TexelRays, bake_item, values, should_stop=None, step_rays=2_000_000):
+    """run_items writing each item's result into `values` (k, …) at its texels: a
+    generator yielding the fraction done, returning `values`."""
+    for fraction, results in run_items(tracer, rays, bake_item, should_stop, step_rays):
+        for texels, value in results:
+            values[texels] = value
+        yield fraction
+    return values

@@ -37,3 +37,15 @@ def bake_pixels(geometry, scene_lights, **settings):
 def covered(pixels):
     """(n, 3) RGB of covered texels."""
     return pixels[..., :3][pixels[..., 3] == 1]
+
+
+def relative_errors(ours, reference):
+    """Per object: (mean signed relative difference, RMSE relative to the mean) of RGB over
+    the texels both cover; ours, reference: lists of (res, res, 4) pixels."""
+    out = []
+    for a, b in zip(ours, reference):
+        both = (a[..., 3] == 1) & (b[..., 3] == 1)
+        d = a[..., :3][both] - b[..., :3][both]
+        scale = b[..., :3][both].mean()
+        out.append((d.mean() / scale, np.sqrt((d ** 2).mean()) / scale))
+    return out

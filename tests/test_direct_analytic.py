@@ -108,55 +108,8 @@ def inward_box(emission, albedo):
     return inst
 
 
-def test_closed_emissive_box_after_k_bounces():
-    # Inside a closed box of emission Le and albedo ρ the light arriving anywhere after at
-    # most k scatterings is Le (1 − ρ^(k+1)) / (1 − ρ) (REFERENCE.md §3): the walls' own
-    # emission, seen directly, is the k = 0 term.  Texels near the box's edges are left
-    # out: there, area-sampling the adjacent wall has a heavy-tailed estimate (1/d²) whose
-    # sample mean sits below its expectation until very many samples.  Path vertices of
-    # later bounces land anywhere, edges included, so k = 3 carries some of that skew
-    # (measured −2.1 % at 128 samples; the bound is 3 %).  The direct part and the path
-    # tracer use MIS with the cosine rays (see the next test, every texel within 0.5 %).
-    from gibake.core.lights import EmissiveTriangles
-    from gibake.core.texels import rasterize_texels, texel_surface
-
-    le, rho = 0.5, 0.6
-    inst = inward_box(le, rho)
-    geometry = geometry_of(inst)
-    lights = SceneLights([EmissiveTriangles.from_geometry(geometry)], None)
-    texels = rasterize_texels(inst.corner_uvs, 24, 24)
-    positions = texel_surface(texels, geometry, 0).positions
-    inner = np.sort(np.abs(positions), axis=1)[:, 1] < 0.6  # ≥ 0.4 from every edge
-    assert inner.sum() > 100
-    for bounces in (0, 1, 3):
-        settings = BakeSettings(lighting="full", resolution=24, samples=128, margin=0, bounces=bounces)
-        pixels = bake(geometry, [0], settings, scene_lights=lights).lightmaps[0].pixels.reshape(-1, 4)
-        expected = le * (1 - rho ** (bounces + 1)) / (1 - rho)
-        assert abs(pixels[texels.texel_index[inner], 0].mean() / expected - 1.0) < (0.02 if bounces < 2 else 0.03), bounces
-
-
-def test_closed_emissive_box_path_traced_with_mis_over_every_texel():
-    # The path tracer (method 'path') with MIS of the emitters against the cosine rays, at
-    # every vertex: each sample is bounded (≤ π Le per light sample or hit), so the edge
-    # texels converge like the rest.  Measured at 128 samples: per-texel std 1.3–1.9 %,
-    # mean over all 576 texels within 0.2 % for k = 0, 1, 3 (before MIS: −5.8 % at k = 0
-    # with edges, per-texel std 51 %).  The bound, 0.5 %, is > 5 standard errors (σ/√576 ≈ 0.08 %).
-    from gibake.core.lights import EmissiveTriangles
-    from gibake.core.texels import rasterize_texels
-
-    le, rho = 0.5, 0.6
-    inst = inward_box(le, rho)
-    geometry = geometry_of(inst)
-    lights = SceneLights([EmissiveTriangles.from_geometry(geometry)], None)
-    texels = rasterize_texels(inst.corner_uvs, 24, 24)
-    for bounces in (0, 1, 3):
-        settings = BakeSettings(lighting="full", method="path", resolution=24, samples=128, margin=0,
-                                bounces=bounces)
-        pixels = bake(geometry, [0], settings, scene_lights=lights).lightmaps[0].pixels.reshape(-1, 4)
-        values = pixels[texels.texel_index, 0]
-        expected = le * (1 - rho ** (bounces + 1)) / (1 - rho)
-        assert abs(values.mean() / expected - 1.0) < 0.005, (bounces, values.mean() / expected)
-        assert values.std() / expected < 0.04, (bounces, values.std() / expected)
+# The closed emissive box after k = 0, 1, 3 bounces, over every texel and for every
+# method, is in tests/test_final_gather.py (test_closed_emissive_box_over_every_texel).
 
 
 def test_white_furnace_open_box_reflects_the_sky_exactly():

@@ -12,19 +12,8 @@ from gibake.core import gather
 from gibake.core.bake import BakeSettings, SceneLights, bake
 from gibake.core.lights import EmissiveTriangles
 
-from gi_scenes import bake_pixels, box_on_floor
+from gi_scenes import bake_pixels, box_on_floor, relative_errors
 from scenes import box, floor, geometry_of
-
-
-def _relative_errors(ours, reference):
-    """Per object: (mean signed relative difference, relative RMSE) over shared texels."""
-    out = []
-    for a, b in zip(ours, reference):
-        both = (a[..., 3] == 1) & (b[..., 3] == 1)
-        d = a[..., :3][both] - b[..., :3][both]
-        scale = b[..., :3][both].mean()
-        out.append((d.mean() / scale, np.sqrt((d ** 2).mean()) / scale))
-    return out
 
 
 def test_final_gather_matches_the_path_tracer_on_a_box_on_a_floor():
@@ -37,7 +26,7 @@ def test_final_gather_matches_the_path_tracer_on_a_box_on_a_floor():
                                bounces=2)
     gathered, _ = bake_pixels(geometry, lights, lighting="indirect", method="brute", resolution=48, samples=256,
                               bounces=2)
-    for mean, _ in _relative_errors(gathered, reference):
+    for mean, _ in relative_errors(gathered, reference):
         assert abs(mean) < 0.01, mean
 
 
@@ -59,8 +48,8 @@ def test_near_hits_are_evaluated_not_looked_up():
                                      samples=2048, bounces=1)
     finally:
         gather.NEAR_HIT_TEXELS = saved
-    (_, rule_floor), (_, rule_box) = _relative_errors(with_rule, reference)
-    (_, lookup_floor), (_, lookup_box) = _relative_errors(lookup_only, reference)
+    (_, rule_floor), (_, rule_box) = relative_errors(with_rule, reference)
+    (_, lookup_floor), (_, lookup_box) = relative_errors(lookup_only, reference)
     assert rule_box < 0.6 * lookup_box, (rule_box, lookup_box)
     assert rule_floor < 1.5 * lookup_floor, (rule_floor, lookup_floor)
 
@@ -77,7 +66,7 @@ def test_hits_on_objects_that_are_not_baked_are_evaluated_on_the_spot():
                                 margin=0)
         return bake(geometry, targets, settings, scene_lights=lights).lightmaps[0].pixels
 
-    (mean, _), = _relative_errors([floor_light("brute", 512)], [floor_light("path", 1024)])
+    (mean, _), = relative_errors([floor_light("brute", 512)], [floor_light("path", 1024)])
     assert abs(mean) < 0.015, mean
 
 
@@ -95,7 +84,7 @@ def test_closed_emissive_box_over_every_texel(method):
     inst = inward_box(le, rho)
     geometry = geometry_of(inst)
     lights = SceneLights([EmissiveTriangles.from_geometry(geometry)], None)
-    for bounces in (1, 3):
+    for bounces in (0, 1, 3):
         settings = BakeSettings(lighting="full", method=method, resolution=24, margin=0, bounces=bounces,
                                 samples=1024 if method == "ic" else 128)
         pixels = bake(geometry, [0], settings, scene_lights=lights).lightmaps[0].pixels

@@ -12,22 +12,11 @@ import pytest
 
 from gibake.core.bake import BakeSettings, SceneLights, bake
 from gibake.core.geometry import MeshInstance
-from gibake.core.lights import WorldLight
 
-from gi_scenes import bake_pixels, box_on_floor, covered
+from gi_scenes import bake_pixels, box_on_floor, covered, relative_errors
 from scenes import floor, geometry_of, quad
 
 RES = 48
-
-
-def _errors(ours, reference):
-    out = []
-    for a, b in zip(ours, reference):
-        both = (a[..., 3] == 1) & (b[..., 3] == 1)
-        d = a[..., :3][both] - b[..., :3][both]
-        scale = b[..., :3][both].mean()
-        out.append((d.mean() / scale, np.sqrt((d ** 2).mean()) / scale))
-    return out
 
 
 @pytest.fixture(scope="module")
@@ -51,10 +40,10 @@ def test_cache_matches_the_path_tracer_and_gradients_reduce_its_error(path_refer
                                     samples=512, bounces=2, gradients=False)
     assert result.cache["records"] == flat_result.cache["records"]
     assert result.cache["records"] < 0.3 * sum(covered(p).shape[0] for p in cached)
-    (floor_mean, floor_rmse), (box_mean, box_rmse) = _errors(cached, path_reference)
+    (floor_mean, floor_rmse), (box_mean, box_rmse) = relative_errors(cached, path_reference)
     assert abs(floor_mean) < 0.015 and abs(box_mean) < 0.01, (floor_mean, box_mean)
     assert floor_rmse < 0.08 and box_rmse < 0.035, (floor_rmse, box_rmse)
-    (_, flat_floor), (_, flat_box) = _errors(flat, path_reference)
+    (_, flat_floor), (_, flat_box) = relative_errors(flat, path_reference)
     assert floor_rmse < 0.75 * flat_floor and box_rmse < 0.75 * flat_box, (floor_rmse, flat_floor, box_rmse, flat_box)
     for pixels in cached:
         assert np.all(np.isfinite(pixels)) and pixels[..., :3].min() >= 0.0
@@ -62,8 +51,8 @@ def test_cache_matches_the_path_tracer_and_gradients_reduce_its_error(path_refer
                             bounces=2, kappa=2.0)
     sparse_flat, _ = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=RES, samples=1024,
                                  bounces=2, kappa=2.0, gradients=False)
-    (_, a), (_, b) = _errors(sparse, path_reference)
-    (_, c), (_, d) = _errors(sparse_flat, path_reference)
+    (_, a), (_, b) = relative_errors(sparse, path_reference)
+    (_, c), (_, d) = relative_errors(sparse_flat, path_reference)
     assert a < 0.6 * c and b < 0.6 * d, (a, c, b, d)
 
 
