@@ -371,7 +371,7 @@ class TexelIrradianceCache:
         origins = offset_ray_origin(surface.positions[rows], ground)
         # Strata below the geometric surface (smooth shading) carry no light; they are left
         # out of the radius too.
-        dead = np.einsum("rmnk,rk->rmn", directions, ground) <= 0.0
+        dead = np.matmul(directions.reshape(len(rows), m * n, 3), ground[:, :, None]).reshape(len(rows), m, n) <= 0.0
         flat_o = np.repeat(origins, m * n, axis=0)
         edge = np.flatnonzero(self.edge_index[rows] >= 0)
         if len(edge):

@@ -80,7 +80,10 @@ def _strata_directions(xi, out):
 def strata_to_world(local_directions, frames):
     """local_directions: (r, M, N, 3) float32; frames: (r, 3, 3) float32, rows tangent,
     bitangent, normal.  Returns (r, M, N, 3) float32 world directions."""
-    return np.einsum("rmnl,rla->rmna", local_directions, frames).astype(np.float32)
+    r, m, n = local_directions.shape[:3]
+    # A batched matrix product: several times faster than the equivalent einsum.
+    flat = np.matmul(np.asarray(local_directions, np.float32).reshape(r, m * n, 3), np.asarray(frames, np.float32))
+    return flat.reshape(r, m, n, 3)
 
 
 def record_irradiance(radiance):
