@@ -32,13 +32,17 @@ test: $(STAMP)
 test-all: $(STAMP)
 	$(PY) -m pytest -q tests
 
-# AO, then full GI (bench/results/gi_reference/ caches the GI references between runs).
+# AO, full GI, indirect GI (the irradiance cache's target) and cached AO
+# (bench/results/gi_reference/ caches the GI references between runs).
 bench: $(STAMP)
 	$(PY) -m gibake.bench.ao_bench --out bench/results
 	$(PY) -m gibake.bench.gi_bench --out bench/results
+	$(PY) -m gibake.bench.gi_bench --out bench/results --lighting indirect --scenes cornell --resolution 128
+	$(PY) -m gibake.bench.ic_ao_bench --out bench/results
 
 bench-gi: $(STAMP)
 	$(PY) -m gibake.bench.gi_bench --out bench/results
+	$(PY) -m gibake.bench.gi_bench --out bench/results --lighting indirect --scenes cornell --resolution 128
 
 extension: $(STAMP)
 	$(PY) tools/build_extension.py

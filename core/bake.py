@@ -396,8 +396,11 @@ def _per_object_values(settings, tracer, geometry, work, scene_lights, timer, sh
     return all_values
 
 
-import os as _os
-INTERMEDIATE_PASS_FRACTION = float(_os.environ.get("IPF", "1"))
+# Gather passes before the last only feed the next pass's lookups, where each texel's value
+# is averaged with those of the many texels the rays hit, so they take a quarter of the
+# rays (at least 16).  Measured on room.blend, full light, 3 bounces, 64²: RMSE against
+# 2048 samples unchanged to 4 digits (0.0272 at 256, 0.0150 at 1024), time 1.3–1.4× less.
+INTERMEDIATE_PASS_FRACTION = 0.25
 INTERMEDIATE_PASS_MIN_SAMPLES = 16
 
 
