@@ -4,7 +4,7 @@ VENV := .venv
 PY := $(VENV)/bin/python
 STAMP := $(VENV)/.installed
 SAMPLE ?= sample_blends/courtyard.blend
-BAKE_ARGS ?= --lighting ao --method brute --resolution 128 --samples 64
+BAKE_ARGS ?= --lighting full --method ic --resolution 128
 
 .PHONY: bake test test-all bench bench-gi extension setup clean
 
