@@ -74,20 +74,6 @@ class LightmapLookup:
         corners = self.triangle_uvs[triangle].astype(np.float64)
         return corners[:, 0] * (1.0 - u - v)[:, None] + corners[:, 1] * u[:, None] + corners[:, 2] * v[:, None]
 
-    def lookup(self, images, triangle, u, v):
-        """Bilinear lightmap values at hits on targets: (m, 3) float64.
-
-        images: per target, (res, res, 3) float32 (row 0 = v 0), dilated past coverage.
-        triangle: (m,) scene triangles, all on targets.
-        """
-        values = np.zeros((len(triangle), 3))
-        target = self.triangle_target[triangle]
-        uv = self.hit_uvs(triangle, u, v)
-        for number in np.unique(target):
-            rows = np.flatnonzero(target == number)
-            values[rows] = bilinear(images[number], uv[rows])
-        return values
-
 
 def _texel_world_size(geometry, start, stop, triangle_uvs, resolution):
     """(t,) float32 edge length of a texel on each triangle, from its world and UV areas."""
@@ -112,21 +98,6 @@ def bilinear_taps(uv, width, height):
     taps = np.stack([y0 * width + x0, y0 * width + x1, y1 * width + x0, y1 * width + x1], axis=1)
     weights = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=1)
     return taps, weights.astype(np.float32)
-
-
-def bilinear(image, uv):
-    """Bilinear sample of (h, w, c) float32 `image` at (m, 2) UVs (texel centres at
-    (i + ½)/w); clamped at the borders.  Returns (m, c) float64."""
-    height, width = image.shape[:2]
-    x = np.clip(uv[:, 0] * width - 0.5, 0.0, width - 1.0)
-    y = np.clip(uv[:, 1] * height - 0.5, 0.0, height - 1.0)
-    x0 = np.minimum(x.astype(np.int64), width - 1)
-    y0 = np.minimum(y.astype(np.int64), height - 1)
-    x1, y1 = np.minimum(x0 + 1, width - 1), np.minimum(y0 + 1, height - 1)
-    fx, fy = (x - x0)[:, None], (y - y0)[:, None]
-    top = image[y0, x0] * (1.0 - fx) + image[y0, x1] * fx
-    bottom = image[y1, x0] * (1.0 - fx) + image[y1, x1] * fx
-    return top * (1.0 - fy) + bottom * fy
 
 
 def lookup_image(texels, values, resolution: int):
@@ -237,15 +208,7 @@ class HitLight:
     def outgoing(self, triangle, u, v, directions, level: int, rng, distance=None):
         """(m, 3) float64 ρ(h) · B_level(h) at hits (triangle (m,) ≥ 0, u, v (m,),
         arriving directions (m, 3) float32, hit distances (m,) or None)."""
-        values = np.zeros((len(triangle), 3))
-        on_target = self._is_looked_up(triangle, distance, directions)
-        rows = np.flatnonzero(on_target)
-        if len(rows):
-            values[rows] = self.lookup.lookup(self.levels[level], triangle[rows], u[rows], v[rows])
-        rows = np.flatnonzero(~on_target)
-        if len(rows):
-            values[rows] = self._evaluated(triangle[rows], u[rows], v[rows], directions[rows], level, rng)
-        return values * self.geometry.albedo_at(triangle, u, v)
+        return self.outgoing_prepared(self.prepare(triangle, u, v, directions, distance), level, rng)
 
     def _evaluated(self, triangle, u, v, directions, level, rng):
         """B_level at hits evaluated on the spot (objects without a lightmap, near hits):

@@ -98,7 +98,8 @@ def test_the_lookup_blends_texel_centres_bilinearly():
     image = np.zeros((2, 2, 3), np.float32)
     image[0, 1] = 1.0  # row 0 = v near 0, column 1 = u near 1
     uv = np.array([[0.75, 0.25], [0.5, 0.25], [0.25, 0.75], [0.0, 0.0], [1.0, 1.0]])
-    values = gather.bilinear(image, uv)[:, 0]
+    taps, weights = gather.bilinear_taps(uv, 2, 2)
+    values = (image.reshape(-1, 3)[taps] * weights[..., None]).sum(axis=1)[:, 0]
     np.testing.assert_allclose(values, [1.0, 0.5, 0.0, 0.0, 0.0], atol=1e-6)
 
 
