@@ -69,6 +69,19 @@ class TexelSet:
         return mask.reshape(self.height, self.width)
 
 
+# Blender's RE_bake_pixels_populate moves UVs by −(0.5 + 0.001, 0.5 + 0.002) texels before
+# scan-converting them: the half texel puts centres on integers, the rest breaks ties.
+CYCLES_PIXEL_BIAS = np.array([0.001, 0.002])
+
+
+def _covers(a, b, c, double_area, points):
+    """(n,) bool: points (n, 2) inside triangles a, b, c (n, 2) of signed double_area (n,)."""
+    w0 = ((b[:, 0] - points[:, 0]) * (c[:, 1] - points[:, 1]) - (b[:, 1] - points[:, 1]) * (c[:, 0] - points[:, 0]))
+    w1 = ((c[:, 0] - points[:, 0]) * (a[:, 1] - points[:, 1]) - (c[:, 1] - points[:, 1]) * (a[:, 0] - points[:, 0]))
+    w0, w1 = w0 / double_area, w1 / double_area
+    return (w0 >= 0.0) & (w1 >= 0.0) & (1.0 - w0 - w1 >= 0.0)
+
+
 def _closest_on_boundary(a, b, c, p):
     """Closest point to p on the boundary of triangles (a, b, c), all (n, 2) float64.
 
@@ -147,6 +160,13 @@ def rasterize_texels(corner_uvs, width: int, height: int) -> TexelSet:
         w2 = 1.0 - w0 - w1
         bary = np.stack([w0, w1, w2], axis=1)
         covered = np.all(bary >= -1e-9, axis=1)
+        # Which triangle owns a texel whose centre two of them cover (the centre on their
+        # shared edge, e.g. a quad's diagonal): Blender's bake rasterizer shifts the UVs by
+        # CYCLES_PIXEL_BIAS before scan conversion, so it tests a point a hair off the
+        # centre, which only one of them contains; where triangles truly overlap the last
+        # one scanned wins.  Footprints are folded into the owner, so the owner matters
+        # where light changes across the texel (a shadow edge crossing the diagonal).
+        owner = _covers(a, b, c, area, centre + CYCLES_PIXEL_BIAS)
 
         rest = np.flatnonzero(~covered)
         edge_bary, delta = _closest_on_boundary(a[rest], b[rest], c[rest], centre[rest])
@@ -159,9 +179,11 @@ def rasterize_texels(corner_uvs, width: int, height: int) -> TexelSet:
         found_texel.append(row[keep] * width + col[keep])
         found_tri.append(rep[keep])
         found_bary.append(np.concatenate([np.clip(bary[covered], 0.0, 1.0), edge_bary]))
-        # Rank 0 beats rank 1; within a rank the smaller key wins.
-        found_rank.append(np.concatenate([np.zeros(covered.sum(), np.int8), np.ones(len(rest), np.int8)]))
-        found_key.append(np.concatenate([rep[covered].astype(np.float64), distance]))
+        # Rank 0 (Blender's rasterizer would bake it: the last triangle wins) beats rank 1
+        # (centre covered on an edge) beats rank 2 (touched: the nearest wins).
+        own = owner[covered]
+        found_rank.append(np.concatenate([np.where(own, 0, 1).astype(np.int8), np.full(len(rest), 2, np.int8)]))
+        found_key.append(np.concatenate([np.where(own, -rep[covered], rep[covered]).astype(np.float64), distance]))
 
     if not found_texel:
         empty = np.zeros(0, np.int64)
@@ -178,7 +200,7 @@ def rasterize_texels(corner_uvs, width: int, height: int) -> TexelSet:
     bary = bary[first]
     bary /= bary.sum(axis=1, keepdims=True)
     tri = tri[first]
-    centre_covered = rank[first] == 0
+    centre_covered = rank[first] <= 1
 
     # Barycentric derivatives per texel step: with p − a = s (b − a) + t (c − a) and
     # weights (1 − s − t, s, t), d(s, t)/dp is the inverse of the edge matrix.

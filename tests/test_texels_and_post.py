@@ -61,7 +61,27 @@ def test_overlapping_triangles_each_texel_once():
     uvs = np.concatenate([square_uvs((0, 0), (1, 1)), square_uvs((0.25, 0.25), (0.75, 0.75))])
     texels = rasterize_texels(uvs, 8, 8)
     assert texels.count == 64 and len(np.unique(texels.texel_index)) == 64
-    assert np.all(texels.triangle < 2)  # lowest triangle index wins a covered centre
+    # As Blender's bake rasterizer: where triangles overlap, the last one scanned wins.
+    x = (texels.texel_index % 8 + 0.5) / 8
+    y = (texels.texel_index // 8 + 0.5) / 8
+    inner = (x > 0.25) & (x < 0.75) & (y > 0.25) & (y < 0.75)
+    assert inner.sum() == 16
+    assert np.all(texels.triangle[inner] >= 2) and np.all(texels.triangle[~inner] < 2)
+
+
+def test_a_centre_on_a_shared_edge_goes_where_blender_puts_it():
+    # Texel centres on a quad's diagonal: Blender tests the point (0.001, 0.002) texels
+    # off the centre (CYCLES_PIXEL_BIAS), which lies above the diagonal y = x here, in the
+    # triangle (0,0)-(1,1)-(0,1), whatever the order of the two triangles.
+    lower = [[0.0, 0.0], [1.0, 0.0], [1.0, 1.0]]
+    upper = [[0.0, 0.0], [1.0, 1.0], [0.0, 1.0]]
+    for order, upper_index in (([lower, upper], 1), ([upper, lower], 0)):
+        texels = rasterize_texels(np.array(order, np.float32), 8, 8)
+        x, y = texels.texel_index % 8, texels.texel_index // 8
+        on_diagonal = x == y
+        assert on_diagonal.sum() == 8
+        assert np.all(texels.triangle[on_diagonal] == upper_index)
+        assert np.all(texels.centre_covered[on_diagonal])
 
 
 def test_dilation_grows_by_margin_and_keeps_baked_values():
