@@ -30,7 +30,7 @@ from .direct import UNBOUNDED, HemisphereLight, irradiance_from_lights
 from .indirect import _hit_frames
 from .lights import as_world_light
 from .ray_offset import offset_ray_origin
-from .sampling import orthonormal_basis, sample_cosine_hemisphere
+from .sampling import sample_cosine_directions
 from .texel_rays import TexelRays, fill_items
 
 STEP_RAYS = 1_000_000
@@ -137,7 +137,8 @@ class PreparedHits:
 class HitLight:
     """ρ · B_level at ray hits: the radiance (as E/π) leaving the surfaces rays find.
 
-    levels: list of per-target lookup images, levels[j] holding B_j (j = 0: direct).
+    levels: B_j per level j (j = 0: direct), every target's lookup image flattened into one
+    (Σ res², 3) float32 array.
     lights, world: as core.direct (world: a core.lights.WorldLight, a (3,) radiance or
     None); used only at hits evaluated on the spot (other objects, near hits).
     """
@@ -154,16 +155,9 @@ class HitLight:
         self.image_offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
 
     def add_level(self, images):
-        """Append B_j: per target, (res, res, 3) float32 lookup images."""
-        self.levels.append(images)
-        self._flat_levels = None
-
-    def _flat(self, level):
-        if getattr(self, "_flat_levels", None) is None:
-            self._flat_levels = {}
-        if level not in self._flat_levels:
-            self._flat_levels[level] = np.concatenate([image.reshape(-1, 3) for image in self.levels[level]])
-        return self._flat_levels[level]
+        """Append B_j: per target, (res, res, 3) float32 lookup images, kept as one
+        (Σ res², 3) array that prepared taps index (offsets: image_offsets)."""
+        self.levels.append(np.concatenate([image.reshape(-1, 3) for image in images]))
 
     def _is_looked_up(self, triangle, distance, directions):
         """(m,) bool: hits read from a lightmap.  Not those on objects without one, nor near
@@ -198,8 +192,7 @@ class HitLight:
         """(m, 3) float64 ρ · B_level at prepared hits."""
         values = np.zeros((hits.count, 3))
         if len(hits.looked_up):
-            flat = self._flat(level)
-            values[hits.looked_up] = np.einsum("ak,akc->ac", hits.weights, flat[hits.taps])
+            values[hits.looked_up] = np.einsum("ak,akc->ac", hits.weights, self.levels[level][hits.taps])
         if len(hits.evaluated):
             values[hits.evaluated] = self._evaluated(hits.triangle, hits.u.astype(np.float64),
                                                      hits.v.astype(np.float64), hits.directions, level, rng)
@@ -224,9 +217,7 @@ class HitLight:
                                             rng, mis=True, environment=environment) / math.pi
         if self.hemisphere.is_empty and level < 1:
             return light  # nothing further: no light a cosine ray could find, no bounce left
-        local = sample_cosine_hemisphere(rng.random(len(triangle)), rng.random(len(triangle)))
-        t, b = orthonormal_basis(shading.astype(np.float32))
-        ray_d = (local[:, 0:1] * t + local[:, 1:2] * b + local[:, 2:3] * shading).astype(np.float32)
+        ray_d, local = sample_cosine_directions(shading, rng)
         above = np.einsum("mk,mk->m", ray_d, ground) > 0.0
         hit_triangle, hit_t, hu, hv = self.tracer.intersect(origins, ray_d, UNBOUNDED, parallel=False)
         rows = np.flatnonzero(above)

@@ -22,7 +22,7 @@ import numpy as np
 from .direct import UNBOUNDED, HemisphereLight, irradiance_from_lights
 from .lights import as_world_light
 from .ray_offset import offset_ray_origin
-from .sampling import orthonormal_basis, sample_cosine_hemisphere
+from .sampling import sample_cosine_directions
 from .texel_rays import TexelRays, fill_items
 
 STEP_RAYS = 500_000
@@ -92,9 +92,7 @@ def indirect_light_steps(tracer, geometry, surface, lights, world, samples: int,
                                                mis=True, environment=environment)
                 total[alive] += throughput * light / math.pi
             # Continue with a cosine-distributed direction about the hit's shading normal.
-            local = sample_cosine_hemisphere(rng.random(len(alive)), rng.random(len(alive)))
-            t, b = orthonormal_basis(shading.astype(np.float32))
-            ray_d = (local[:, 0:1] * t + local[:, 1:2] * b + local[:, 2:3] * shading).astype(np.float32)
+            ray_d, _ = sample_cosine_directions(shading, rng)
             ray_pdf = np.einsum("mk,mk->m", ray_d, shading) / math.pi
             above = np.einsum("mk,mk->m", ray_d, ground) > 0.0
             alive, throughput, ray_d, ray_pdf = alive[above], throughput[above], ray_d[above], ray_pdf[above]

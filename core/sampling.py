@@ -178,3 +178,15 @@ def sobol_cosine_hemisphere_local(count: int, samples: int, rng):
     seeds = rng.integers(0, 2**32, count, dtype=np.uint64).astype(np.uint32)
     points = owen_scrambled_sobol_2d(samples, seeds)
     return sample_cosine_hemisphere(points[..., 0], points[..., 1])
+
+
+def sample_cosine_directions(normals, rng):
+    """One cosine-distributed direction about each of (m, 3) float unit normals (frames by
+    orthonormal_basis).  Returns (directions (m, 3) float32, local (m, 3) float32 with
+    local z = cos θ, so pdf = local z / π)."""
+    count = len(normals)
+    local = sample_cosine_hemisphere(rng.random(count), rng.random(count))
+    normals = np.asarray(normals)
+    t, b = orthonormal_basis(normals.astype(np.float32))
+    directions = (local[:, 0:1] * t + local[:, 1:2] * b + local[:, 2:3] * normals).astype(np.float32)
+    return directions, local
