@@ -43,11 +43,13 @@ DEFAULT_SAMPLES = 128
 DEFAULT_IC_RAYS_PER_RECORD = 512
 
 
+METHODS = ("brute", "path", "ic")
+STAGES = ("load", "export", "unwrap", "texels", "trace", "post", "write")
+
+
 def default_samples(method: str) -> int:
     """Rays per texel, or for 'ic' rays per record, when the user gives none."""
     return DEFAULT_IC_RAYS_PER_RECORD if method == "ic" else DEFAULT_SAMPLES
-METHODS = ("brute", "path", "ic")
-STAGES = ("load", "export", "unwrap", "texels", "trace", "post", "write")
 
 
 @dataclass
@@ -332,7 +334,7 @@ def _placed_cache(settings, tracer, target, order, timer, stats, progress, hit_l
             return cache.ao_radiance(settings.ao_distance, records)
     else:
         def shade(records):
-            return cache.gathered_radiance(hit_light, 0, 0, records)
+            return cache.gathered_radiance(hit_light, 0, records)
     yield from _drain(cache.place_records_steps(shade), timer, progress)
     stats.setdefault("caches", []).append((target.lightmap.name, cache))
     if settings.debug_records:
@@ -361,11 +363,10 @@ def summarize_caches(stats):
 def write_record_image(folder, name, cache):
     """`<folder>/<object>_records.png`: the object's records (core.irradiance_cache)."""
     os.makedirs(folder, exist_ok=True)
-    stem = _UNSAFE.sub("_", name).lstrip(".") or "object"
-    write_image(os.path.join(folder, f"{stem}_records.png"), record_debug_image(cache))
+    write_image(os.path.join(folder, f"{safe_file_stem(name, set())}_records.png"), record_debug_image(cache))
 
 
-def _per_object_values(settings, tracer, geometry, work, scene_lights, timer, should_stop, result_cache=None):
+def _per_object_values(settings, tracer, geometry, work, scene_lights, timer, should_stop, result_cache):
     """AO, direct light or path-traced light, object after object: list of (k, …) values."""
     total_work = sum(t.texels.count for t in work) or 1
     done_work, all_values = 0, []
@@ -376,7 +377,8 @@ def _per_object_values(settings, tracer, geometry, work, scene_lights, timer, sh
             cache = yield from _placed_cache(settings, tracer, target, order, timer, result_cache,
                                              lambda f: ((done_work + f * target.texels.count) / total_work, message))
             with timer.stage("trace"):
-                values = (cache.interpolate(cache.ao_radiance(settings.ao_distance))[:, 0] / math.pi).astype(np.float32)
+                # The AO of the strata is what placement shaded them with.
+                values = (cache.interpolate(cache.placement_radiance)[:, 0] / math.pi).astype(np.float32)
             all_values.append(np.minimum(values, 1.0))
             done_work += target.texels.count
             continue
@@ -412,7 +414,7 @@ def _pass_samples(samples, bounce, last):
     return max(min(int(samples), INTERMEDIATE_PASS_MIN_SAMPLES), int(round(samples * INTERMEDIATE_PASS_FRACTION)))
 
 
-def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, should_stop, result_cache=None):
+def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, should_stop, result_cache):
     """Direct light at every target, then `bounces` final-gather passes (core.gather), each
     looking up the previous pass's lightmaps of all targets: list of (k, 3) values.
 
@@ -424,9 +426,8 @@ def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, shou
     total_work = (sum(t.texels.count for t in work) or 1) * passes
     done_work = 0
 
-    def run(make_steps, name, count):
+    def run(make_steps, message, count):
         nonlocal done_work
-        message = f"{name}"
         values = yield from _drain(make_steps(), timer, lambda f: ((done_work + f * count) / total_work, message))
         done_work += count
         return values

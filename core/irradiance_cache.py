@@ -57,8 +57,6 @@ SEED_MAX_RADIUS_FACTOR = 10.0
 # 0.25) came out of make bench's indirect sweep on the Cornell room at 128²: at 512 rays
 # per record it beats κ = 2 at 1024 rays in both time and error (bench/README).
 WEIGHT_RADIUS_SCALE = 1.0
-# Record rays traced per batch of the wavefront (memory: ~28 bytes kept per ray).
-BATCH_RAYS = 2_000_000
 # Radiance evaluations per work item on the tracer's pool (one random stream each).
 SHADE_CHUNK = 65_536
 # Hit distances below R_min are raised to it in the translational gradient: its 1/d
@@ -198,8 +196,8 @@ class TexelIrradianceCache:
     """The records of one target's texels, their traced strata, and interpolation.
 
     surface: core.texels.TexelSurface (k texels); texels: its core.texels.TexelSet;
-    resolution: texels per side; ao_distance: for AO caches, the occlusion distance (> 0;
-    None for irradiance).
+    resolution: texels per side.  What the strata carry (irradiance or AO) is the caller's
+    `shade` (place_records_steps) and the radiance handed to interpolate.
     """
 
     def __init__(self, tracer, surface, texels, resolution: int, settings: CacheSettings, seed: int = 0,
@@ -430,10 +428,6 @@ class TexelIrradianceCache:
     def record_count(self) -> int:
         return len(self.record_texels)
 
-    def world_directions(self):
-        """(r, M, N, 3) float32 world directions of every stratum."""
-        return strata_to_world(self.local_directions, self.frames)
-
     def interpolate(self, radiance):
         """Texel irradiance from per-stratum radiance (r, M, N, 3): (k, 3) float32 E.
 
@@ -490,22 +484,35 @@ class TexelIrradianceCache:
                                           | (distance <= 0.0))
         return np.repeat(open_sky[..., None].astype(np.float32), 3, axis=-1)
 
+    def _strata_hits(self, records):
+        """Flat stratum data of `records`: (shape (r, M, N), rows of the strata that hit,
+        triangle, u, v (float64), hit distances, world directions (·, 3) float32)."""
+        triangle = self.hit_triangles[records]
+        shape, triangle = triangle.shape, triangle.reshape(-1)
+        return (shape, np.flatnonzero(triangle >= 0), triangle,
+                self.hit_u[records].reshape(-1).astype(np.float64), self.hit_v[records].reshape(-1).astype(np.float64),
+                self.hit_distances[records].reshape(-1),
+                strata_to_world(self.local_directions[records], self.frames[records]).reshape(-1, 3))
+
+    def _shade_chunks(self, shape, chunks, shade):
+        """shade(number) → (p, 3) for each SHADE_CHUNK piece of hit rows, on the tracer's
+        pool; the results scattered into (shape…, 3) float64 (0 where nothing was hit)."""
+        out = np.zeros((int(np.prod(shape)), 3))
+        for part, value in zip(chunks, self.tracer.map_in_order(shade, range(len(chunks)))):
+            out[part] = value
+        return out.reshape(*shape, 3)
+
     def _prepared_chunks(self, hit_light):
-        """The hits of every stratum in SHADE_CHUNK pieces, each as core.gather.PreparedHits
-        (lookup taps, albedo), made once after placement: [(flat rows, PreparedHits)]."""
+        """The hits of every stratum in SHADE_CHUNK pieces with their core.gather.PreparedHits
+        (lookup taps, albedo), made once after placement: (chunks, prepared)."""
         if self._prepared is None:
-            triangle = self.hit_triangles.reshape(-1)
-            rows = np.flatnonzero(triangle >= 0)
-            directions = self.world_directions().reshape(-1, 3)
-            u, v = self.hit_u.reshape(-1), self.hit_v.reshape(-1)
-            t = self.hit_distances.reshape(-1)
-            chunks = [rows[i:i + SHADE_CHUNK] for i in range(0, len(rows), SHADE_CHUNK)]
+            _, rows, triangle, u, v, t, directions = self._strata_hits(slice(None))
+            chunks = _chunks(rows)
 
             def prepare(part):
-                return part, hit_light.prepare(triangle[part], u[part].astype(np.float64), v[part].astype(np.float64),
-                                               directions[part], t[part])
+                return hit_light.prepare(triangle[part], u[part], v[part], directions[part], t[part])
 
-            self._prepared = self.tracer.map_in_order(prepare, chunks)
+            self._prepared = chunks, self.tracer.map_in_order(prepare, chunks)
         return self._prepared
 
     def radiance_at_level(self, hit_light, level: int):
@@ -514,42 +521,32 @@ class TexelIrradianceCache:
         if level == 0 and len(self.placement_radiance) == self.record_count:
             return self.placement_radiance.astype(np.float64)
         with self.stopwatch.part("shade"):
-            return self._radiance_at_level(hit_light, level)
+            chunks, prepared = self._prepared_chunks(hit_light)
 
-    def _radiance_at_level(self, hit_light, level):
-        prepared = self._prepared_chunks(hit_light)
-        out = np.zeros((self.hit_triangles.size, 3))
+            def shade(number):
+                rng = work_item_rng(self.seed, self.stream, 3_000_017 + 7919 * level + number)
+                return hit_light.outgoing_prepared(prepared[number], level, rng)
 
-        def shade(number):
-            rng = work_item_rng(self.seed, self.stream, 3_000_017 + 7919 * level + number)
-            return hit_light.outgoing_prepared(prepared[number][1], level, rng)
+            return self._shade_chunks(self.hit_triangles.shape, chunks, shade)
 
-        for number, value in enumerate(self.tracer.map_in_order(shade, range(len(prepared)))):
-            out[prepared[number][0]] = value
-        return out.reshape(*self.hit_triangles.shape, 3)
-
-    def gathered_radiance(self, hit_light, level: int, seed_offset: int = 0, records=slice(None)):
+    def gathered_radiance(self, hit_light, level: int, records=slice(None)):
         """(r, M, N, 3) float64 ρ · B_level at the strata hits of `records` (0 for misses
         and dead strata), evaluated in chunks on the tracer's pool."""
-        shape = self.hit_triangles[records].shape
-        triangle = self.hit_triangles[records].reshape(-1)
-        rows = np.flatnonzero(triangle >= 0)
-        directions = strata_to_world(self.local_directions[records], self.frames[records]).reshape(-1, 3)
-        u, v = self.hit_u[records].reshape(-1), self.hit_v[records].reshape(-1)
-        t = self.hit_distances[records].reshape(-1)
-        out = np.zeros((len(triangle), 3))
-        chunks = [rows[i:i + SHADE_CHUNK] for i in range(0, len(rows), SHADE_CHUNK)]
+        shape, rows, triangle, u, v, t, directions = self._strata_hits(records)
+        chunks = _chunks(rows)
+        first = 0 if records.start is None else records.start
 
         def shade(number):
             part = chunks[number]
-            first = 0 if records.start is None else records.start
-            rng = work_item_rng(self.seed, self.stream, 2_000_003 + 7919 * seed_offset + 104_729 * first + number)
-            return hit_light.outgoing(triangle[part], u[part].astype(np.float64), v[part].astype(np.float64),
-                                      directions[part], level, rng, t[part])
+            rng = work_item_rng(self.seed, self.stream, 2_000_003 + 104_729 * first + number)
+            return hit_light.outgoing(triangle[part], u[part], v[part], directions[part], level, rng, t[part])
 
-        for number, value in enumerate(self.tracer.map_in_order(shade, range(len(chunks)))):
-            out[chunks[number]] = value
-        return out.reshape(*shape, 3)
+        return self._shade_chunks(shape, chunks, shade)
+
+
+def _chunks(rows):
+    """rows in pieces of SHADE_CHUNK (one random stream each)."""
+    return [rows[i:i + SHADE_CHUNK] for i in range(0, len(rows), SHADE_CHUNK)]
 
 
 def record_debug_image(cache: TexelIrradianceCache):
