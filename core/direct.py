@@ -28,6 +28,7 @@ from .lights import (
     point_radiant_intensity, sample_area_light, sample_cone_about, sample_emissive_triangles, sample_facing_disk,
     spot_attenuation,
 )
+from .shadow_terminator import terminator_offset_amount
 from .texel_rays import TexelRays, fill_items
 
 STEP_RAYS = 1_000_000
@@ -113,7 +114,7 @@ def _light_sample(light, origins, rng):
 
 
 def irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocked=None, mis=False,
-                           environment=None):
+                           environment=None, lifts=None, geometry_offset=0.0):
     """Irradiance E from the lights, one sample of each per origin: (m, 3) float64.
 
     origins: (m, 3) float32 offset ray origins; shading, ground: (m, 3) float64 shading
@@ -123,30 +124,63 @@ def irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocke
     cosine-distributed ray about `shading`; the caller then counts what such a ray finds
     with HemisphereLight (weights of the two sum to one).  Without mis the light samples
     carry everything and the caller must not count hits of cosine rays on emitters.
+    lifts: optional (m, 3) shadow-terminator lifts of smooth-shaded origins (zero rows on
+    flat faces) and geometry_offset their objects' Geometry Offset, scalar or (m,): as in
+    Cycles, a smooth origin's shadow rays leave from the lifted point, and lights below
+    its face's plane (but above the shading horizon) are traced, not dropped
+    (core.shadow_terminator).
     """
     start = origins.astype(np.float64)
     total = np.zeros((len(origins), 3))
     samplers = [(light, _light_sample) for light in lights]
     if environment is not None:
         samplers.append((environment, _environment_sample))
+    smooth = None
+    if lifts is not None:
+        smooth = np.any(lifts != 0.0, axis=1) & (np.asarray(geometry_offset) > 0.0)
+        if not smooth.any():
+            smooth = None
     for light, sampler in samplers:
         to_light, length, irradiance, pdf = sampler(light, start, rng)
         cosine = np.einsum("mk,mk->m", to_light, shading)
         if mis and pdf is not None:
             irradiance = irradiance * power_heuristic(pdf, np.maximum(cosine, 0.0) / math.pi)[:, None]
-        lit = (cosine > 0.0) & (np.einsum("mk,mk->m", to_light, ground) > 0.0) & np.any(irradiance > 0.0, axis=1)
+        face_cosine = np.einsum("mk,mk->m", to_light, ground)
+        above_face = face_cosine > 0.0 if smooth is None else (face_cosine > 0.0) | smooth
+        lit = (cosine > 0.0) & above_face & np.any(irradiance > 0.0, axis=1)
         if blocked is not None:
             lit &= ~blocked
         rows = np.flatnonzero(lit)
         if not len(rows):
             continue
         if getattr(light, "casts_shadow", True):
-            shadow_length = (length[rows] * (1.0 - SHADOW_SHORTEN)).astype(np.float32)
-            visible = ~tracer.occluded(origins[rows], to_light[rows].astype(np.float32), shadow_length,
+            ray_o, ray_d, ray_t = origins[rows], to_light[rows], length[rows]
+            if smooth is not None:
+                ray_o, ray_d, ray_t = _lifted_shadow_rays(start[rows], ray_d, ray_t, lifts[rows], cosine[rows],
+                                                          face_cosine[rows], smooth[rows],
+                                                          np.broadcast_to(geometry_offset, len(origins))[rows])
+                ray_o = np.where(smooth[rows, None], ray_o, origins[rows])
+            shadow_length = (ray_t * (1.0 - SHADOW_SHORTEN)).astype(np.float32)
+            visible = ~tracer.occluded(ray_o.astype(np.float32), ray_d.astype(np.float32), shadow_length,
                                        parallel=False)
             rows = rows[visible]
         total[rows] += irradiance[rows] * cosine[rows, None]
     return total
+
+
+def _lifted_shadow_rays(start, to_light, length, lifts, cosine, face_cosine, smooth, geometry_offset):
+    """Shadow rays (origins (m, 3), unit directions (m, 3), lengths (m,), float64) from
+    origins moved by their share of the terminator lift; a ray toward a light at a finite
+    distance is re-aimed at the same light sample, as Cycles does."""
+    amount = np.where(smooth, terminator_offset_amount(cosine, face_cosine, geometry_offset), 0.0)
+    moved = start + lifts * amount[:, None]
+    finite = length < UNBOUNDED
+    target = start + to_light * np.where(finite, length, 0.0)[:, None]
+    aim = target - moved
+    aim_length = np.sqrt((aim * aim).sum(axis=1))
+    re_aim = finite & (amount > 0.0) & (aim_length > 0.0)
+    directions = np.where(re_aim[:, None], aim / np.maximum(aim_length, 1e-300)[:, None], to_light)
+    return moved, directions, np.where(re_aim, aim_length, length)
 
 
 def _environment_sample(environment, origins, rng):
@@ -267,9 +301,12 @@ def direct_light_steps(tracer, surface, lights, world, samples: int, seed: int =
     hemisphere = HemisphereLight(lights, world)
     environment = None if world is None else world.environment
     uniform_sky = world is not None and environment is None and not hemisphere.needs_closest_hit
+    smooth_shaded = bool(rays.tilted.any()) and surface.terminator_offset > 0.0
 
     def bake_item(index):
-        texels, origins, directions, lengths, rng, ray_normals = rays.item_rays(index, UNBOUNDED, with_normals=True)
+        item = rays.item_rays(index, UNBOUNDED, with_normals=True, with_lifts=smooth_shaded)
+        texels, origins, directions, lengths, rng, ray_normals = item[:6]
+        lifts = item[6] if smooth_shaded else None
         n = texels.stop - texels.start
         blocked_start = lengths < 0.0  # contact: no light reaches these footprint points
         total = np.zeros((n * samples, 3))
@@ -284,7 +321,8 @@ def direct_light_steps(tracer, surface, lights, world, samples: int, seed: int =
             total += math.pi * hemisphere.along_rays(tracer, origins, directions, cosine_pdf, lengths)
         ground = np.repeat(surface.geometric_normals[texels], samples, axis=0).astype(np.float64)
         total += irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocked_start, mis=True,
-                                        environment=environment)
+                                        environment=environment, lifts=lifts,
+                                        geometry_offset=surface.terminator_offset)
         return (total.reshape(n, samples, 3).mean(axis=1) / math.pi).astype(np.float32)
 
     return (yield from fill_items(tracer, rays, bake_item, light_values, should_stop, STEP_RAYS))

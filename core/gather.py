@@ -208,13 +208,14 @@ class HitLight:
         direct light by next-event estimation, MIS-weighted against one cosine ray that
         finds the world, emitters and area lights (direct) or a surface whose light, one
         level down, is indirect."""
-        points, ground, shading = _hit_frames(self.geometry, triangle, u, v, directions)
+        points, ground, shading, lifts = _hit_frames(self.geometry, triangle, u, v, directions, with_lifts=True)
         origins = offset_ray_origin(points, ground)
         light = np.zeros((len(triangle), 3))
         environment = None if self.world is None else self.world.environment
         if self.lights or environment is not None:
             light += irradiance_from_lights(self.tracer, self.lights, origins, shading, ground.astype(np.float64),
-                                            rng, mis=True, environment=environment) / math.pi
+                                            rng, mis=True, environment=environment, lifts=lifts,
+                                            geometry_offset=self.geometry.terminator_offset_of(triangle)) / math.pi
         if self.hemisphere.is_empty and level < 1:
             return light  # nothing further: no light a cosine ray could find, no bounce left
         ray_d, local = sample_cosine_directions(shading, rng)

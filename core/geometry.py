@@ -12,6 +12,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from .errors import BakeInputError
+from .shadow_terminator import DEFAULT_GEOMETRY_OFFSET
 from .textures import lookup_by_triangle
 
 # A triangle whose doubled area is below this fraction of its squared longest edge is a
@@ -45,6 +46,8 @@ class MeshInstance:
         None (untextured).
     corner_texture_uvs: (t, 3, 2) float32 per-corner UVs the textures are looked up at
         (the image nodes' UV map), or None.
+    terminator_offset: the object's Shadow Terminator Geometry Offset (Blender's
+        `shadow_terminator_geometry_offset`; core.shadow_terminator).
     """
 
     name: str
@@ -60,6 +63,7 @@ class MeshInstance:
     triangle_albedo_texture: np.ndarray = None
     triangle_emission_texture: np.ndarray = None
     corner_texture_uvs: np.ndarray = None
+    terminator_offset: float = DEFAULT_GEOMETRY_OFFSET
 
 
 @dataclass
@@ -101,6 +105,11 @@ class SceneGeometry:
     @property
     def triangle_count(self) -> int:
         return len(self.triangles)
+
+    def terminator_offset_of(self, triangle):
+        """(m,) float64 Shadow Terminator Geometry Offset of the objects owning `triangle` (m,)."""
+        offsets = np.array([inst.terminator_offset for inst in self.instances] + [DEFAULT_GEOMETRY_OFFSET])
+        return offsets[self.triangle_instance[triangle]]
 
     def albedo_at(self, triangle, u, v):
         """Diffuse albedo at hit points: (m, 3) float64.

@@ -23,16 +23,18 @@ from .direct import UNBOUNDED, HemisphereLight, irradiance_from_lights
 from .lights import as_world_light
 from .ray_offset import offset_ray_origin
 from .sampling import sample_cosine_directions
+from .shadow_terminator import smooth_surface_lifts
 from .texel_rays import TexelRays, fill_items
 
 STEP_RAYS = 500_000
 
 
-def _hit_frames(geometry, triangle, u, v, directions):
+def _hit_frames(geometry, triangle, u, v, directions, with_lifts=False):
     """Hit points and normals facing the arriving rays.
 
     Embree's (u, v) weight corners 1 and 2.  Returns (points (m, 3) float32, geometric
-    normals (m, 3) float32, shading normals (m, 3) float64).
+    normals (m, 3) float32, shading normals (m, 3) float64), and with `with_lifts` the
+    shadow-terminator lifts (m, 3) float64 of the hit points (core.shadow_terminator).
     """
     corners = geometry.vertices[geometry.triangles[triangle]]  # (m, 3 corners, 3)
     u = np.asarray(u, dtype=np.float64)[:, None]
@@ -45,7 +47,12 @@ def _hit_frames(geometry, triangle, u, v, directions):
     shading /= np.maximum(np.sqrt((shading * shading).sum(axis=1, keepdims=True)), 1e-30)
     ground = geometry.geometric_normals[triangle]
     facing = np.where((ground * directions).sum(axis=1) > 0.0, -1.0, 1.0)[:, None]
-    return points.astype(np.float32), (ground * facing).astype(np.float32), shading * facing
+    ground = (ground * facing).astype(np.float32)
+    if not with_lifts:
+        return points.astype(np.float32), ground, shading * facing
+    lifts = smooth_surface_lifts(corners, normals, ground, np.concatenate([w, u, v], axis=1),
+                                 np.empty((len(points), 3)))
+    return points.astype(np.float32), ground, shading * facing, lifts
 
 
 def indirect_light_steps(tracer, geometry, surface, lights, world, samples: int, bounces: int,
@@ -84,12 +91,14 @@ def indirect_light_steps(tracer, geometry, surface, lights, world, samples: int,
             alive, throughput, ray_d = alive[hit], throughput[hit], ray_d[hit]
             if not len(alive):
                 break
-            points, ground, shading = _hit_frames(geometry, triangle[hit], u[hit], v[hit], ray_d)
+            points, ground, shading, lifts = _hit_frames(geometry, triangle[hit], u[hit], v[hit], ray_d,
+                                                         with_lifts=True)
             throughput = throughput * geometry.albedo_at(triangle[hit], u[hit], v[hit])
             if lights or environment is not None:
                 origins = offset_ray_origin(points, ground)
                 light = irradiance_from_lights(tracer, lights, origins, shading, ground.astype(np.float64), rng,
-                                               mis=True, environment=environment)
+                                               mis=True, environment=environment, lifts=lifts,
+                                               geometry_offset=geometry.terminator_offset_of(triangle[hit]))
                 total[alive] += throughput * light / math.pi
             # Continue with a cosine-distributed direction about the hit's shading normal.
             ray_d, _ = sample_cosine_directions(shading, rng)

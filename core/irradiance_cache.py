@@ -89,16 +89,6 @@ class CacheSettings:
     radius_scale: float = WEIGHT_RADIUS_SCALE
 
 
-def _mirror_repeat(x, limit):
-    """NumPy twin of core.ray_kernels._mirror_repeat (Cycles' bake_clamp_mirror_repeat)."""
-    limit = np.maximum(limit, 1e-12)
-    scaled = x / limit
-    whole = np.floor(scaled)
-    frac = scaled - whole
-    frac = np.where(whole.astype(np.int64) & 1, 1.0 - frac, frac)
-    return frac * limit
-
-
 class _Stopwatch:
     """Seconds per named part of the cache's work (the benchmark's profile)."""
 
@@ -222,7 +212,7 @@ class TexelIrradianceCache:
         self.epsilons = behind_epsilons(self.min_radii)
         self.contact = (texel_contact_states(contact_probe, surface) if contact_probe is not None
                         else np.full(count, FREE, np.int8))
-        self.edge_rows, self.edge_points, self.edge_normals, self.edge_free = self._footprints()
+        self.edge_rows, self.edge_points, self.edge_normals, self.edge_free, edge_inside = self._footprints()
         self.edge_index = np.full(count, -1, np.int64)
         self.edge_index[self.edge_rows] = np.arange(len(self.edge_rows))
         # The part of each texel's footprint not touching another object: texels under an
@@ -230,7 +220,7 @@ class TexelIrradianceCache:
         # times this (brute force's rays from touching points carry nothing either).
         self.free_fraction = np.where(self.contact == FULL, 0.0, 1.0).astype(np.float32)
         self.free_fraction[self.edge_rows] = np.where(self.contact[self.edge_rows] == FULL, 0.0,
-                                                      self.edge_free.mean(axis=1))
+                                                      self.edge_free.sum(axis=1) / edge_inside.sum(axis=1))
         m, n = self.m, self.n
         self._columns = {
             "record_texels": _GrowingArray((), np.int64), "frames": _GrowingArray((3, 3), np.float32),
@@ -265,47 +255,47 @@ class TexelIrradianceCache:
     def _footprints(self):
         """Footprint points of the texels a single point cannot stand for.
 
-        A texel's value is the mean over its footprint (core.texels: ±¼ texel, folded back
-        into the triangle by Cycles' mirror repeat).  Two kinds of texels are not well
+        A texel's value is the mean over the part of its footprint (core.texels: ±¼
+        texel) inside its triangle, as Cycles' bake draws it (core.ray_kernels).  Two kinds of texels are not well
         represented by their centre: those across their triangle's edge, whose centre lies
         on the edge, often a room's corner where indirect light is darkest (interpolating
         there alone baked room.blend's border ring 1.6 % darker than brute force), and
         those across a contact outline, part of whose footprint touches another object.
-        For them records gather from, and interpolation averages over, FOOTPRINT_GRID²
-        points of the footprint, leaving out the touching ones.
+        For them records gather from, and interpolation averages over, those of the
+        FOOTPRINT_GRID² points of the footprint that lie in the triangle (the texel's own
+        sample point if none does), leaving out the touching ones.
         Returns (rows (e,), points (e, G², 3) float32, shading normals (e, G², 3) float32,
-        free (e, G²) bool).
+        free (e, G²) bool: inside and not touching, inside (e, G²) bool).
         """
         s = self.surface
         g2 = FOOTPRINT_GRID * FOOTPRINT_GRID
         if s.footprint_inside is None:
             return (np.zeros(0, np.int64), np.zeros((0, g2, 3), np.float32), np.zeros((0, g2, 3), np.float32),
-                    np.zeros((0, g2), bool))
+                    np.zeros((0, g2), bool), np.zeros((0, g2), bool))
         partial = (self.contact != FREE) & (self.contact != FULL)
         rows = np.flatnonzero(~s.footprint_inside | partial)
         steps = ((np.arange(FOOTPRINT_GRID) + 0.5) / FOOTPRINT_GRID - 0.5) * FOOTPRINT_WIDTH
         jx, jy = (a.reshape(-1) for a in np.meshgrid(steps, steps))
         bary = (s.barycentrics[rows, None, :] + jx[None, :, None] * s.bary_dx[rows, None, :]
                 + jy[None, :, None] * s.bary_dy[rows, None, :])  # (e, G², 3)
-        outside = np.any(bary < 0.0, axis=2)
-        u = _mirror_repeat(bary[..., 0], 1.0)
-        v = _mirror_repeat(bary[..., 1], 1.0 - u)
-        folded = np.stack([u, v, 1.0 - u - v], axis=2)
-        bary = np.where(outside[..., None], folded, bary)
-        # Points folded onto an edge (a room's corner line) would start rays in the plane
-        # of the face beyond it, which they hit at t = 0; keep them a hair inside.
+        inside = np.all(bary > 0.0, axis=2)
+        none_inside = np.flatnonzero(~inside.any(axis=1))
+        bary[none_inside, 0] = s.barycentrics[rows[none_inside]]
+        inside[none_inside, 0] = True
+        # Points on an edge (a room's corner line) would start rays in the plane of the
+        # face beyond it, which they hit at t = 0; keep them a hair inside.
         bary = np.maximum(bary, EDGE_INSET)
         bary /= bary.sum(axis=2, keepdims=True)
         points = np.einsum("ekc,ecj->ekj", bary, s.corners[rows].astype(np.float64)).astype(np.float32)
         normals = np.einsum("ekc,ecj->ekj", bary, s.corner_normals[rows].astype(np.float64))
         normals /= np.maximum(np.linalg.norm(normals, axis=2, keepdims=True), 1e-30)
-        free = np.ones((len(rows), g2), bool)
+        free = inside.copy()
         touching_rows = np.flatnonzero(partial[rows])
         if len(touching_rows) and self.contact_probe is not None:
             faces = np.repeat(s.geometric_normals[rows[touching_rows]], g2, axis=0)
             touching = points_in_contact(self.contact_probe, points[touching_rows].reshape(-1, 3), faces)
-            free[touching_rows] = ~touching.reshape(len(touching_rows), g2)
-        return rows, points, normals.astype(np.float32), free
+            free[touching_rows] &= ~touching.reshape(len(touching_rows), g2)
+        return rows, points, normals.astype(np.float32), free, inside
 
     # --- placement -------------------------------------------------------------------
 

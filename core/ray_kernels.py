@@ -13,10 +13,16 @@ import numpy as np
 from numba import njit
 
 from .ray_offset import FLOAT_SCALE, INT_SCALE, ORIGIN
+from .shadow_terminator import smooth_surface_lift, smooth_surface_lifts
 
 # A ray length that embreex reports as occluded without tracing (checked by a test): how a
 # ray known to be blocked (below the surface, starting on another object) is marked.
 SKIP_DISTANCE = np.float32(-1.0)
+# Cycles' bake draws a footprint point's jitter at most this many times before it gives up
+# and bakes the texel's centre (kernel/integrator/init_from_bake.h).
+BAKE_JITTER_TRIES = 10
+# Pattern rows between a ray's retries (odd, so it does not cycle through few rows).
+JITTER_RETRY_STRIDE = 7919
 
 
 @njit(nogil=True, cache=True, inline="always")
@@ -28,20 +34,6 @@ def _offset_coordinate(x, n):
     ulps = int(INT_SCALE * n)
     _, exponent = math.frexp(x)
     return x + ulps * math.ldexp(1.0, exponent - 24)
-
-
-@njit(nogil=True, cache=True, inline="always")
-def _mirror_repeat(x, limit):
-    """Cycles' bake_clamp_mirror_repeat: fold x into [0, limit] like a mirrored texture, so
-    footprint points past a triangle edge come back inside without piling up on the edge."""
-    if limit < 1e-12:
-        limit = 1e-12
-    scaled = x / limit
-    whole = math.floor(scaled)
-    frac = scaled - whole
-    if int(whole) & 1:
-        frac = 1.0 - frac
-    return frac * limit
 
 
 @njit(nogil=True, cache=True, inline="always")
@@ -60,7 +52,8 @@ def _rotated_frame(nx, ny, nz, c, s):
 @njit(nogil=True, cache=True)
 def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, barycentrics, bary_axes,
                         corners, corner_normals, rotations, direction_pool, jitter_pool, direction_choice,
-                        jitter_choice, distance, out_origins, out_directions, out_distances, out_normals):
+                        jitter_choice, distance, out_origins, out_directions, out_distances, out_normals,
+                        out_lifts):
     """Origins over each texel's footprint, cosine directions in its frame, ray lengths.
 
     Per texel i (n texels, s rays each):
@@ -78,11 +71,13 @@ def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, b
     direction_choice, jitter_choice: (n,) int64 pool rows per texel.
     Writes out_origins, out_directions (n·s, 3) float32 and out_distances (n·s,) float32:
     `distance`, or SKIP_DISTANCE for a direction below the geometric surface; and, when
-    out_normals has n·s rows, each ray's shading normal (a (0, 3) array skips them).
+    out_normals has n·s rows, each ray's shading normal (a (0, 3) array skips them); and,
+    when out_lifts has n·s rows, each smooth (tilted) ray's shadow-terminator lift
+    (core.shadow_terminator.smooth_surface_lift; zero for flat texels).
 
-    An origin moves the offset centre within the face's plane; where that leaves the
-    triangle (edge texels), the point is rebuilt from mirror-repeated barycentrics, as
-    Cycles does, and offset on its own.
+    An origin moves the offset centre within the face's plane, to a footprint point inside
+    the triangle: for edge texels, jitter is drawn again (other pool patterns) until the
+    point is inside, as Cycles' bake does.
     """
     n = centres.shape[0]
     s = direction_pool.shape[1]
@@ -102,6 +97,8 @@ def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, b
         edge = not inside[i]
         rc, rs = rotations[i, 0], rotations[i, 1]
         want_normals = out_normals.shape[0] > 0
+        want_lifts = out_lifts.shape[0] > 0
+        pool_size = jitter_pool.shape[0]
         base = i * s
         for j in range(s):
             r = base + j
@@ -110,12 +107,30 @@ def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, b
             lx = direction_pool[pd, j, 0]
             ly = direction_pool[pd, j, 1]
             lz = direction_pool[pd, j, 2]
+            # The footprint point's barycentrics.  Where it leaves the triangle (edge
+            # texels), Cycles' bake (bake_jitter_barycentric) draws new jitter until the
+            # point lies inside, up to BAKE_JITTER_TRIES times, then takes the texel's own
+            # sample point: the footprint ∩ triangle sampled uniformly.  Retries take the
+            # same ray's offset from other patterns of the pool.
+            w0 = barycentrics[i, 0] + jx * bary_axes[i, 0, 0] + jy * bary_axes[i, 1, 0]
+            w1 = barycentrics[i, 1] + jx * bary_axes[i, 0, 1] + jy * bary_axes[i, 1, 1]
+            w2 = barycentrics[i, 2] + jx * bary_axes[i, 0, 2] + jy * bary_axes[i, 1, 2]
+            if edge:
+                tries = 1
+                while w0 <= 0.0 or w1 <= 0.0 or w2 <= 0.0:
+                    if tries == BAKE_JITTER_TRIES:
+                        jx, jy = np.float32(0.0), np.float32(0.0)
+                        w0, w1, w2 = barycentrics[i, 0], barycentrics[i, 1], barycentrics[i, 2]
+                        break
+                    row = (pj + tries * JITTER_RETRY_STRIDE) % pool_size
+                    jx = jitter_pool[row, j, 0]
+                    jy = jitter_pool[row, j, 1]
+                    w0 = barycentrics[i, 0] + jx * bary_axes[i, 0, 0] + jy * bary_axes[i, 1, 0]
+                    w1 = barycentrics[i, 1] + jx * bary_axes[i, 0, 1] + jy * bary_axes[i, 1, 1]
+                    w2 = barycentrics[i, 2] + jx * bary_axes[i, 0, 2] + jy * bary_axes[i, 1, 2]
+                    tries += 1
             if test_below:
-                # The shading normal at this ray's footprint point (barycentrics clamped
-                # into the triangle; the origin below mirrors them exactly for edge rays).
-                w0 = max(barycentrics[i, 0] + jx * bary_axes[i, 0, 0] + jy * bary_axes[i, 1, 0], 0.0)
-                w1 = max(barycentrics[i, 1] + jx * bary_axes[i, 0, 1] + jy * bary_axes[i, 1, 1], 0.0)
-                w2 = max(barycentrics[i, 2] + jx * bary_axes[i, 0, 2] + jy * bary_axes[i, 1, 2], 0.0)
+                # The shading normal at this ray's footprint point, as Cycles shades it.
                 n0 = w0 * corner_normals[i, 0, 0] + w1 * corner_normals[i, 1, 0] + w2 * corner_normals[i, 2, 0]
                 n1 = w0 * corner_normals[i, 0, 1] + w1 * corner_normals[i, 1, 1] + w2 * corner_normals[i, 2, 1]
                 n2 = w0 * corner_normals[i, 0, 2] + w1 * corner_normals[i, 1, 2] + w2 * corner_normals[i, 2, 2]
@@ -129,6 +144,14 @@ def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, b
                 out_normals[r, 0] = n0
                 out_normals[r, 1] = n1
                 out_normals[r, 2] = n2
+            if want_lifts:
+                if test_below:
+                    hx, hy, hz = smooth_surface_lift(corners[i], corner_normals[i], ground_normals[i], w0, w1, w2)
+                else:
+                    hx, hy, hz = 0.0, 0.0, 0.0
+                out_lifts[r, 0] = hx
+                out_lifts[r, 1] = hy
+                out_lifts[r, 2] = hz
             dx = lx * t0 + ly * b0_ + lz * n0
             dy = lx * t1 + ly * b1_ + lz * n1
             dz = lx * t2 + ly * b2_ + lz * n2
@@ -139,18 +162,6 @@ def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, b
                 out_distances[r] = SKIP_DISTANCE
             else:
                 out_distances[r] = distance
-            if edge:
-                w0 = barycentrics[i, 0] + jx * bary_axes[i, 0, 0] + jy * bary_axes[i, 1, 0]
-                w1 = barycentrics[i, 1] + jx * bary_axes[i, 0, 1] + jy * bary_axes[i, 1, 1]
-                w2 = barycentrics[i, 2] + jx * bary_axes[i, 0, 2] + jy * bary_axes[i, 1, 2]
-                if w0 < 0.0 or w1 < 0.0 or w2 < 0.0:
-                    u = _mirror_repeat(w0, 1.0)
-                    v = _mirror_repeat(w1, 1.0 - u)
-                    w = 1.0 - u - v
-                    for k in range(3):
-                        p = u * corners[i, 0, k] + v * corners[i, 1, k] + w * corners[i, 2, k]
-                        out_origins[r, k] = _offset_coordinate(np.float32(p), ground_normals[i, k])
-                    continue
             out_origins[r, 0] = c0 + jx * ax0 + jy * ay0
             out_origins[r, 1] = c1 + jx * ax1 + jy * ay1
             out_origins[r, 2] = c2 + jx * ax2 + jy * ay2
@@ -168,6 +179,7 @@ def warm_up():
         np.zeros((1, 3)), np.zeros((1, 2, 3)), f33, f33, np.zeros((1, 2), np.float32),
         np.zeros((1, 1, 3), np.float32), np.zeros((1, 1, 2), np.float32), np.zeros(1, np.int64),
         np.zeros(1, np.int64), np.float32(1.0), np.zeros((1, 3), np.float32), np.zeros((1, 3), np.float32),
-        np.zeros(1, np.float32), np.zeros((0, 3), np.float32),
+        np.zeros(1, np.float32), np.zeros((0, 3), np.float32), np.zeros((1, 3), np.float32),
     )
+    smooth_surface_lifts(f33, f33, f3, np.zeros((1, 3)), np.zeros((1, 3)))
     return time.perf_counter() - start

@@ -94,13 +94,16 @@ class TexelRays:
             scratch.directions = np.empty((size, 3), np.float32)
             scratch.lengths = np.empty(size, np.float32)
             scratch.normals = np.empty((size, 3), np.float32)
+            scratch.lifts = np.empty((size, 3), np.float32)
             scratch.size = size
-        return scratch.origins[:size], scratch.directions[:size], scratch.lengths[:size], scratch.normals[:size]
+        return (scratch.origins[:size], scratch.directions[:size], scratch.lengths[:size], scratch.normals[:size],
+                scratch.lifts[:size])
 
-    def item_rays(self, index, distance, with_normals=False):
+    def item_rays(self, index, distance, with_normals=False, with_lifts=False):
         """Rays of work item `index`: (texels slice, origins (n·s, 3), directions (n·s, 3),
-        lengths (n·s,) = distance or SKIP_DISTANCE, rng for any further sampling), and with
-        `with_normals` each ray's shading normal (n·s, 3) last.
+        lengths (n·s,) = distance or SKIP_DISTANCE, rng for any further sampling), then with
+        `with_normals` each ray's shading normal (n·s, 3), and with `with_lifts` each ray's
+        shadow-terminator lift (n·s, 3) (core.shadow_terminator; zero on flat texels).
 
         The arrays are per-thread scratch space, valid until this thread's next call.
         """
@@ -111,13 +114,13 @@ class TexelRays:
         frames, rotations = randomly_rotated_frames(surface.shading_normals[texels], rng, return_rotations=True)
         direction_choice = rng.integers(0, DIRECTION_POOL_SIZE, n)
         jitter_choice = rng.integers(0, len(self.jitter_pool), n)
-        origins, directions, lengths, normals = self._buffers(n * samples)
+        origins, directions, lengths, normals, lifts = self._buffers(n * samples)
         fill_footprint_rays(self.origins[texels], self.axes[texels], frames, surface.geometric_normals[texels],
                             self.tilted[texels], self.inside[texels], self.barycentrics[texels],
                             self.bary_axes[texels], self.corners[texels], self.corner_normals[texels], rotations,
                             self.direction_pool, self.jitter_pool, direction_choice, jitter_choice,
                             np.float32(distance), origins, directions, lengths,
-                            normals if with_normals else normals[:0])
+                            normals if with_normals else normals[:0], lifts if with_lifts else lifts[:0])
         state = self.contact[texels]
         by_texel = lengths.reshape(n, samples)
         by_texel[state == FULL] = SKIP_DISTANCE
@@ -129,9 +132,8 @@ class TexelRays:
             faces = np.repeat(surface.geometric_normals[rows], samples, axis=0)
             touching = points_in_contact(self.contact_probe, starts, faces).reshape(-1, samples)
             by_texel[partial] = np.where(touching, SKIP_DISTANCE, by_texel[partial])
-        if with_normals:
-            return texels, origins, directions, lengths, rng, normals
-        return texels, origins, directions, lengths, rng
+        extra = ((normals,) if with_normals else ()) + ((lifts,) if with_lifts else ())
+        return (texels, origins, directions, lengths, rng) + extra
 
 
 def run_items(tracer, rays: TexelRays, bake_item, should_stop=None, step_rays=2_000_000):

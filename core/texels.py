@@ -4,9 +4,10 @@ Texel (col, row) covers UV square [col, col+1]/W × [row, row+1]/H and its centr
 sample point when a UV triangle covers it.  Row 0 is v = 0 (Blender's image convention:
 pixel rows start at the bottom); images.py flips rows when writing files.
 
-A texel's value is the average over a square footprint around its sample point (a box
-filter, as Cycles bakes: each sample jitters within FOOTPRINT_WIDTH of a texel and is
-mirrored back into the triangle where it falls outside); the per-texel derivatives below make those footprint points cheap to find.
+A texel's value is the average over a square footprint around its sample point, where
+it lies in the texel's triangle (a box filter, as Cycles bakes: each sample jitters
+within FOOTPRINT_WIDTH of a texel, drawn again while it falls outside the triangle); the
+per-texel derivatives below make those footprint points cheap to find.
 
 Texels that a triangle touches without covering the centre (thin charts, chart borders)
 still bake: their sample point is the point of the triangle closest to the texel centre,
@@ -17,6 +18,8 @@ lets a one-texel-wide chart bake at all (conservative rasterization).
 from dataclasses import dataclass
 
 import numpy as np
+
+from .shadow_terminator import DEFAULT_GEOMETRY_OFFSET
 
 # Candidate texels processed per chunk of triangles, to bound temporary memory.
 CHUNK_CANDIDATES = 4_000_000
@@ -245,6 +248,7 @@ class TexelSurface:
     barycentrics, bary_dx, bary_dy: (k, 3) float64, for footprint points of edge texels.
     corners: (k, 3, 3) float32 the texel triangle's corner positions.
     corner_normals: (k, 3, 3) float32 its split normals at those corners.
+    terminator_offset: the object's Shadow Terminator Geometry Offset (core.shadow_terminator).
     """
 
     positions: np.ndarray
@@ -259,6 +263,7 @@ class TexelSurface:
     bary_dy: np.ndarray = None
     corners: np.ndarray = None
     corner_normals: np.ndarray = None
+    terminator_offset: float = DEFAULT_GEOMETRY_OFFSET
 
 
 def texel_surface(texels: TexelSet, geometry, triangle_offset: int) -> TexelSurface:
@@ -303,4 +308,6 @@ def texel_surface(texels: TexelSet, geometry, triangle_offset: int) -> TexelSurf
         bary_dy=texels.bary_dy,
         corners=corners.astype(np.float32),
         corner_normals=geometry.corner_normals[scene_tri],
+        terminator_offset=float(geometry.instances[geometry.triangle_instance[triangle_offset]].terminator_offset)
+        if len(scene_tri) else DEFAULT_GEOMETRY_OFFSET,
     )

@@ -105,3 +105,46 @@ def assert_light_matches(reference, out_dir, mean_bound=0.01, blur_bound=0.03):
     assert np.all(np.abs(relative) < mean_bound), relative
     blurred = np.concatenate(blurred_diff)
     assert np.sqrt(np.mean(blurred ** 2)) / theirs.mean() < blur_bound
+
+
+def terminator_and_diagonal_scene(geometry_offset):
+    """A low-poly smooth sphere whose shadow crosses a two-triangle floor's diagonal, under
+    a low sun: the two places where a texel's value depends on how Cycles' bake places its
+    footprint samples and shadow rays, not on light units."""
+    blend_builders.empty_scene(world=False)
+    blend_builders.add_mesh("plane", "Floor", size=3)
+    ball = blend_builders.add_mesh("uv_sphere", "Ball", radius=0.6, segments=12, ring_count=6,
+                                   location=(-0.2, 0.2, 0.9))
+    bpy.ops.object.shade_smooth()
+    ball.shadow_terminator_geometry_offset = geometry_offset
+    data = bpy.data.lights.new("Sun", "SUN")
+    data.energy = 3.0
+    data.angle = math.radians(2)
+    sun = bpy.data.objects.new("Sun", data)
+    bpy.context.scene.collection.objects.link(sun)
+    sun.rotation_euler = (math.radians(50), 0.0, math.radians(-135))
+
+
+def test_texels_at_the_terminator_and_on_a_diagonal_match_cycles(tmp_path):
+    # Texel by texel, not on average: Cycles lifts a smooth face's shadow rays onto the
+    # surface its normals describe (Shadow Terminator > Geometry Offset), and redraws a
+    # footprint sample that falls off the texel's triangle rather than mirroring it back.
+    # Without either, single texels differed by 0.1 (a faceted terminator band on the ball;
+    # floor texels whose centre lies on the diagonal, under the shadow's edge).
+    terminator_and_diagonal_scene(0.1)  # Blender's default
+    res, samples = 32, 4096
+    reference = {name: blend_builders.cycles_bake(bpy.data.objects[name], res, samples, "DIFFUSE", {"DIRECT"})
+                 for name in ("Floor", "Ball")}
+    code = run(["bake", "--lighting", "direct", "--objects", *reference, "--uv-map", "UVMap",
+                "--samples", str(samples), "--margin", "0", "--resolution", str(res), "--out", str(tmp_path),
+                "--quiet"], with_scene=False)
+    assert code == 0
+    largest = {}
+    for name, theirs in reference.items():
+        ours = read_image(str(tmp_path / f"{name}.exr"))
+        both = (theirs[..., 3] == 1) & (ours[..., 3] == 1)
+        largest[name] = float(np.abs(ours[..., :3] - theirs[..., :3]).mean(axis=2)[both].max())
+        d = np.where(both, (ours[..., :3] - theirs[..., :3]).mean(axis=2), 0); np.save(f"/tmp/s3/d_{name}.npy", d); np.save(f"/tmp/s3/c_{name}.npy", theirs)
+    print(largest)
+    # Shadow-edge texels have a noise σ up to ~0.007 at 4096 samples in either bake.
+    assert max(largest.values()) < 0.025, largest
