@@ -432,12 +432,18 @@ def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, shou
         done_work += count
         return values
 
-    direct = []
+    # Full light gathered per texel: each gather's rays also find the world (and MIS's
+    # share of emitters and area lights) themselves, so the direct pass keeps only its light
+    # samples for the texel's value (core.gather.final_gather_steps, `hemisphere`).
+    shared_rays = settings.lighting == "full" and settings.method != "ic"
+    direct, sampled = [], []
     for order, target in enumerate(work):
-        direct.append((yield from run(lambda: direct_light_steps(
+        parts = yield from run(lambda: direct_light_steps(
             tracer, target.surface, scene_lights.lights, world, settings.texel_samples, settings.seed, stream=order,
-            contact_probe=target.contact_probe, should_stop=should_stop),
-            f"direct light on {target.lightmap.name}", target.texels.count)))
+            contact_probe=target.contact_probe, should_stop=should_stop, split=shared_rays),
+            f"direct light on {target.lightmap.name}", target.texels.count)
+        direct.append(parts.sum(axis=1) if shared_rays else parts)
+        sampled.append(parts[:, 0] if shared_rays else parts)
     lookup = LightmapLookup(geometry, [t.lightmap.instance_index for t in work],
                             [t.lightmap.corner_uvs for t in work], [t.lightmap.resolution for t in work])
     hit_light = HitLight(tracer, geometry, lookup, scene_lights.lights, world)
@@ -467,10 +473,11 @@ def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, shou
             stream = 1 + bounce * len(work) + order
             indirect.append((yield from run(lambda: final_gather_steps(
                 hit_light, target.surface, bounce - 1, _pass_samples(settings.samples, bounce, passes - 1),
-                settings.seed, stream=stream,
-                contact_probe=target.contact_probe, should_stop=should_stop),
+                settings.seed, stream=stream, contact_probe=target.contact_probe, should_stop=should_stop,
+                hemisphere=hit_light.hemisphere if shared_rays else None),
                 f"bounce {bounce} on {target.lightmap.name}", target.texels.count)))
-        light = [d + i for d, i in zip(direct, indirect)]
+        # With shared rays `indirect` holds the cosine rays' direct share too.
+        light = [d + i for d, i in zip(sampled if shared_rays else direct, indirect)]
     return light if settings.lighting == "full" else indirect
 
 

@@ -285,15 +285,19 @@ class HemisphereLight:
 
 
 def direct_light_steps(tracer, surface, lights, world, samples: int, seed: int = 0, stream: int = 0,
-                       contact_probe=None, should_stop=None):
+                       contact_probe=None, should_stop=None, split=False):
     """Direct light per texel, as steps (fraction yielded); returns (k, 3) float32 E/π.
 
     lights: list of core.lights lights; world: core.lights.WorldLight, a (3,) radiance of a
     uniform sky, or None.  samples: footprint rays per texel, each sampling every light
     once and finding what its own cosine ray meets (MIS).
+    split: return (k, 2, 3) instead: [:, 0] what the light samples found, [:, 1] what the
+    cosine rays found (the world, and MIS's share of emitters and area lights); their sum
+    is the direct light.  A final gather can then find the second part with its own rays
+    (core.gather.final_gather_steps, `hemisphere`).
     """
     count = len(surface.positions)
-    light_values = np.zeros((count, 3), dtype=np.float32)
+    light_values = np.zeros((count, 2, 3) if split else (count, 3), dtype=np.float32)
     world = as_world_light(world)
     if count == 0 or (not lights and world is None):
         return light_values
@@ -309,20 +313,24 @@ def direct_light_steps(tracer, surface, lights, world, samples: int, seed: int =
         lifts = item[6] if smooth_shaded else None
         n = texels.stop - texels.start
         blocked_start = lengths < 0.0  # contact: no light reaches these footprint points
-        total = np.zeros((n * samples, 3))
+        found = np.zeros((n * samples, 3))
         shading = ray_normals.astype(np.float64)  # each footprint point's own shading normal
         if uniform_sky:
             # Cosine-weighted rays: E/π of a uniform sky is L · the unoccluded fraction.
             open_sky = ~tracer.occluded(origins, directions, lengths, parallel=False)
-            total += open_sky[:, None] * (math.pi * world.radiance)[None, :]
+            found += open_sky[:, None] * (math.pi * world.radiance)[None, :]
         elif not hemisphere.is_empty:
             # What the texel's own cosine ray finds: E = π L for pdf cos θ / π.
             cosine_pdf = np.einsum("mk,mk->m", directions, shading) / math.pi
-            total += math.pi * hemisphere.along_rays(tracer, origins, directions, cosine_pdf, lengths)
+            found += math.pi * hemisphere.along_rays(tracer, origins, directions, cosine_pdf, lengths)
         ground = np.repeat(surface.geometric_normals[texels], samples, axis=0).astype(np.float64)
-        total += irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocked_start, mis=True,
-                                        environment=environment, lifts=lifts,
-                                        geometry_offset=surface.terminator_offset)
-        return (total.reshape(n, samples, 3).mean(axis=1) / math.pi).astype(np.float32)
+        sampled = irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocked_start, mis=True,
+                                         environment=environment, lifts=lifts,
+                                         geometry_offset=surface.terminator_offset)
+        sampled = sampled.reshape(n, samples, 3).mean(axis=1) / math.pi
+        found = found.reshape(n, samples, 3).mean(axis=1) / math.pi
+        if split:
+            return np.stack([sampled, found], axis=1).astype(np.float32)
+        return (sampled + found).astype(np.float32)
 
     return (yield from fill_items(tracer, rays, bake_item, light_values, should_stop, STEP_RAYS))

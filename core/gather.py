@@ -236,10 +236,16 @@ class HitLight:
 
 
 def final_gather_steps(hit_light: HitLight, surface, level: int, samples: int, seed: int = 0, stream: int = 0,
-                       contact_probe=None, should_stop=None):
+                       contact_probe=None, should_stop=None, hemisphere=None):
     """One gather pass over a target's texels, as steps; returns (k, 3) float32 I_{level+1}.
 
     Each footprint ray (core.texel_rays) takes ρ · B_level at its first hit.
+    hemisphere: a core.direct.HemisphereLight, or None.  Given, each ray also counts what
+    it finds of the world, emitters and area lights (MIS-weighted as the direct pass's
+    cosine rays are), and the pass returns that plus I_{level+1}.  The two then come from
+    the same rays: where a ray misses the wall it finds the sky, so their sum is far less
+    noisy than two independent estimates (courtyard, 16 rays: 1.5× Cycles' per-texel
+    noise with independent rays).
     """
     count = len(surface.positions)
     values = np.zeros((count, 3), dtype=np.float32)
@@ -247,16 +253,22 @@ def final_gather_steps(hit_light: HitLight, surface, level: int, samples: int, s
         return values
     tracer = hit_light.tracer
     rays = TexelRays(surface, samples, seed, stream, contact_probe)
+    with_sky = hemisphere is not None and not hemisphere.is_empty
 
     def bake_item(index):
-        texels, origins, directions, lengths, rng = rays.item_rays(index, UNBOUNDED)
+        item = rays.item_rays(index, UNBOUNDED, with_normals=with_sky)
+        texels, origins, directions, lengths, rng = item[:5]
         n = texels.stop - texels.start
         total = np.zeros((n * samples, 3))
         alive = np.flatnonzero(lengths > 0.0)  # rays below the surface or from contact carry nothing
         triangle, distance, u, v = tracer.intersect(origins[alive], directions[alive], UNBOUNDED, parallel=False)
+        if with_sky:
+            cosine_pdf = np.einsum("mk,mk->m", directions[alive], item[5][alive]) / math.pi
+            total[alive] = hemisphere.incoming_radiance(origins[alive], directions[alive], cosine_pdf, triangle,
+                                                        distance, u, v)
         hit = triangle >= 0
         rows = alive[hit]
-        total[rows] = hit_light.outgoing(triangle[hit], u[hit], v[hit], directions[rows], level, rng, distance[hit])
+        total[rows] += hit_light.outgoing(triangle[hit], u[hit], v[hit], directions[rows], level, rng, distance[hit])
         return total.reshape(n, samples, 3).mean(axis=1).astype(np.float32)
 
     return (yield from fill_items(tracer, rays, bake_item, values, should_stop, STEP_RAYS))

@@ -12,7 +12,7 @@ from gibake.core import gather
 from gibake.core.bake import BakeSettings, SceneLights, bake
 from gibake.core.lights import EmissiveTriangles
 
-from gi_scenes import bake_pixels, box_on_floor, relative_errors
+from gi_scenes import bake_pixels, box_on_floor, covered, relative_errors
 from scenes import box, floor, geometry_of
 
 
@@ -27,6 +27,33 @@ def test_final_gather_matches_the_path_tracer_on_a_box_on_a_floor():
     gathered, _ = bake_pixels(geometry, lights, lighting="indirect", method="brute", resolution=48, samples=256,
                               bounces=2)
     for mean, _ in relative_errors(gathered, reference):
+        assert abs(mean) < 0.01, mean
+
+
+def test_full_light_shares_the_gathers_rays_with_the_sky():
+    # Full light: the last gather's rays find the sky where they miss the box, so that part
+    # of the direct light and the bounce come from the same rays.  Same mean as direct +
+    # indirect baked apart, less noise than the two independent estimates.
+    geometry, lights = box_on_floor()
+    common = dict(resolution=24, samples=16, bounces=2)
+    full = [bake_pixels(geometry, lights, lighting="full", method="brute", seed=seed, **common)[0] for seed in (0, 1)]
+    def summed(direct, indirect):
+        total = direct.copy()
+        total[..., :3] += indirect[..., :3]
+        return total
+
+    apart = [[summed(d, i) for d, i in zip(
+        bake_pixels(geometry, lights, lighting="direct", method="brute", seed=seed, **common)[0],
+        bake_pixels(geometry, lights, lighting="indirect", method="brute", seed=seed, **common)[0])]
+        for seed in (0, 1)]
+    reference, _ = bake_pixels(geometry, lights, lighting="full", method="path", resolution=24, samples=1024,
+                               bounces=2)
+    for number in range(2):  # floor, box
+        noise_full = np.std(covered(full[0][number]) - covered(full[1][number]))
+        noise_apart = np.std(covered(apart[0][number]) - covered(apart[1][number]))
+        # Measured: 0.48× (floor), 0.60× (box).
+        assert noise_full < 0.8 * noise_apart, (number, noise_full, noise_apart)
+    for mean, _ in relative_errors([0.5 * (a + b) for a, b in zip(*full)], reference):
         assert abs(mean) < 0.01, mean
 
 
