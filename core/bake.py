@@ -400,10 +400,12 @@ def _per_object_values(settings, tracer, geometry, work, scene_lights, timer, sh
 
 # Gather passes before the last only feed the next pass's lookups, where each texel's value
 # is averaged with those of the many texels the rays hit, so they take a quarter of the
-# rays (at least 16).  Measured on room.blend, full light, 3 bounces, 64²: RMSE against
+# rays (at least 4).  Measured on room.blend, full light, 3 bounces, 64²: RMSE against
 # 2048 samples unchanged to 4 digits (0.0272 at 256, 0.0150 at 1024), time 1.3–1.4× less.
+# At 16 samples a floor of 4 instead of 16 takes 25–30 % off the time for 1 % more noise
+# (per-texel, Cornell and courtyard at 64²).
 INTERMEDIATE_PASS_FRACTION = 0.25
-INTERMEDIATE_PASS_MIN_SAMPLES = 16
+INTERMEDIATE_PASS_MIN_SAMPLES = 4
 
 
 def _pass_samples(samples, bounce, last):

@@ -30,6 +30,7 @@ from .lights import (
 )
 from .shadow_terminator import terminator_offset_amount
 from .texel_rays import TexelRays, fill_items
+from .vectors import dot
 
 STEP_RAYS = 1_000_000
 # Shadow rays stop this fraction short of the light sample, so a light's own surface (or
@@ -104,7 +105,7 @@ def _light_sample(light, origins, rng):
         to_light = points - origins
         distance = np.linalg.norm(to_light, axis=1)
         directions = to_light / np.maximum(distance, 1e-30)[:, None]
-        cos_light = np.maximum(-(directions @ np.asarray(light.normal, dtype=np.float64)), 0.0)
+        cos_light = np.maximum(-dot(directions, np.asarray(light.normal, dtype=np.float64)), 0.0)
         squared = np.maximum(distance ** 2, 1e-30)
         irradiance = light.radiance[None, :] * (cos_light * light.area / squared)[:, None]
         with np.errstate(divide="ignore"):
@@ -256,7 +257,7 @@ class HemisphereLight:
                 rows = np.flatnonzero(seen)
                 if not len(rows):
                     continue
-                cos_light = -(d[rows] @ np.asarray(light.normal, dtype=np.float64))
+                cos_light = -dot(d[rows], np.asarray(light.normal, dtype=np.float64))
                 with np.errstate(divide="ignore"):
                     pdf = along[rows] ** 2 / (max(light.area, 1e-300) * cos_light)
                 radiance[rows] += light.radiance[None, :] * power_heuristic(cosine_pdf[rows], pdf)[:, None]

@@ -41,6 +41,7 @@ from .ray_offset import offset_ray_origin
 from .sampling import randomly_rotated_frames
 from .texel_rays import work_item_rng
 from .texels import FOOTPRINT_WIDTH
+from .vectors import dot
 
 UNBOUNDED = np.float32(1e30)
 # The automatic R_max: a fraction of the object's bounding-box diagonal (but never below
@@ -359,7 +360,7 @@ class TexelIrradianceCache:
         origins = offset_ray_origin(surface.positions[rows], ground)
         # Strata below the geometric surface (smooth shading) carry no light; they are left
         # out of the radius too.
-        dead = np.matmul(directions.reshape(len(rows), m * n, 3), ground[:, :, None]).reshape(len(rows), m, n) <= 0.0
+        dead = dot(directions.reshape(len(rows), m * n, 3), ground[:, None, :]).reshape(len(rows), m, n) <= 0.0
         flat_o = np.repeat(origins, m * n, axis=0)
         edge = np.flatnonzero(self.edge_index[rows] >= 0)
         if len(edge):

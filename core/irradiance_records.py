@@ -22,6 +22,8 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from .vectors import rows_times_frames
+
 # Rays closer than this to the tangent plane are left out of the minimum-distance radius
 # (Mitsuba, Lightmass): grazing rays hit neighbouring geometry at tiny distances without
 # the irradiance changing there, and would collapse every record near a wall to R_min.
@@ -81,8 +83,7 @@ def strata_to_world(local_directions, frames):
     """local_directions: (r, M, N, 3) float32; frames: (r, 3, 3) float32, rows tangent,
     bitangent, normal.  Returns (r, M, N, 3) float32 world directions."""
     r, m, n = local_directions.shape[:3]
-    # A batched matrix product: several times faster than the equivalent einsum.
-    flat = np.matmul(np.asarray(local_directions, np.float32).reshape(r, m * n, 3), np.asarray(frames, np.float32))
+    flat = rows_times_frames(np.asarray(local_directions, np.float32).reshape(r, m * n, 3), frames)
     return flat.reshape(r, m, n, 3)
 
 

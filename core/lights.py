@@ -27,6 +27,8 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
+from .vectors import dot
+
 
 @dataclass
 class PointLight:
@@ -206,7 +208,7 @@ def spot_attenuation(light: SpotLight, to_receiver):
     to_receiver: (..., 3) unit vectors from the light to the receiver.  Returns (...,).
     """
     cos_half = math.cos(0.5 * light.spot_size)
-    cosine = to_receiver @ np.asarray(light.direction, dtype=np.float64)
+    cosine = dot(to_receiver, np.asarray(light.direction, dtype=np.float64))
     smooth = (1.0 - cos_half) * light.spot_blend
     if smooth <= 0.0:
         return (cosine > cos_half).astype(np.float64)
@@ -290,15 +292,15 @@ def intersect_area_light(light: AreaLight, origins, directions):
     the tracer, so the cosine rays of MIS find them here.
     """
     normal = np.asarray(light.normal, dtype=np.float64)
-    facing = directions @ normal  # < 0: the ray travels against the emission, toward the front
+    facing = dot(directions, normal)  # < 0: the ray travels against the emission, toward the front
     offset = np.asarray(light.centre, dtype=np.float64) - origins
     with np.errstate(divide="ignore", invalid="ignore"):
-        distance = np.where(facing < 0.0, (offset @ normal) / facing, np.inf)
+        distance = np.where(facing < 0.0, dot(offset, normal) / facing, np.inf)
     distance = np.where(distance > 0.0, distance, np.inf)
     finite = np.isfinite(distance)
     local = origins + directions * np.where(finite, distance, 0.0)[:, None] - light.centre
-    a = local @ light.axis_u / max(float(light.axis_u @ light.axis_u), 1e-300)
-    b = local @ light.axis_v / max(float(light.axis_v @ light.axis_v), 1e-300)
+    a = dot(local, light.axis_u) / max(float(dot(light.axis_u, light.axis_u)), 1e-300)
+    b = dot(local, light.axis_v) / max(float(dot(light.axis_v, light.axis_v)), 1e-300)
     if light.shape in ("DISK", "ELLIPSE"):
         inside = a * a + b * b <= 1.0
     else:

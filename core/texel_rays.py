@@ -22,6 +22,11 @@ from .texels import FOOTPRINT_WIDTH
 # Rays per work item (one random stream each): enough that per-item set-up is negligible,
 # few enough that two threads share even a small object.
 RAYS_PER_WORK_ITEM = 262_144
+# Items an object's texels are cut into at least (when it has enough texels), so both
+# cores stay busy on small objects: a 256-sample 64² Cornell bake, whose objects made one
+# item each, took 1.96 s; 4 items 1.53 s, 8 items 1.65 s.
+MIN_WORK_ITEMS = 4
+MIN_TEXELS_PER_ITEM = 16
 # Shading and face normals closer than this cosine (0.26°) count as the same direction.
 FLAT_COSINE = np.float32(1.0 - 1e-5)
 
@@ -31,10 +36,14 @@ def work_item_rng(seed: int, stream: int, item: int):
     return np.random.Generator(np.random.PCG64(np.random.SeedSequence([seed, stream, item])))
 
 
-def texels_per_work_item(samples: int) -> int:
-    """Texels per work item: about RAYS_PER_WORK_ITEM rays, from the sample count only, so
-    the random streams (one per item), and the image, are the same for any thread count."""
-    return int(np.clip(RAYS_PER_WORK_ITEM // max(1, samples), 16, 16384))
+def texels_per_work_item(samples: int, count: int = 1 << 62) -> int:
+    """Texels per work item: about RAYS_PER_WORK_ITEM rays, and at most a
+    MIN_WORK_ITEMS-th of the `count` texels, so that a small object or a low sample count
+    still keeps every core busy.  From the sample count and the texel count only: the
+    random streams (one per item), and the image, are the same for any thread count."""
+    by_rays = RAYS_PER_WORK_ITEM // max(1, samples)
+    by_count = -(-int(count) // MIN_WORK_ITEMS)
+    return int(np.clip(min(by_rays, by_count), MIN_TEXELS_PER_ITEM, 16384))
 
 
 class TexelRays:
@@ -52,7 +61,7 @@ class TexelRays:
         self.contact_probe = contact_probe
         count = len(surface.positions)
         self.count = count
-        per_item = texels_per_work_item(self.samples)
+        per_item = texels_per_work_item(self.samples, count)
         self.items = [slice(s, min(s + per_item, count)) for s in range(0, count, per_item)]
         self.origins = offset_ray_origin(surface.positions, surface.geometric_normals)
         # Directions below the geometric surface are only possible where the shading normal
