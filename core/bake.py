@@ -334,7 +334,7 @@ def _placed_cache(settings, tracer, target, order, timer, stats, progress, hit_l
             return cache.ao_radiance(settings.ao_distance, records)
     else:
         def shade(records):
-            return cache.gathered_radiance(hit_light, 0, records)
+            return cache.prepared_radiance(hit_light, max(0, int(settings.bounces) - 1), records)
     yield from _drain(cache.place_records_steps(shade), timer, progress)
     stats.setdefault("caches", []).append((target.lightmap.name, cache))
     if settings.debug_records:

@@ -24,6 +24,7 @@ import math
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .dilate import dilate
 from .direct import UNBOUNDED, HemisphereLight, irradiance_from_lights
@@ -100,6 +101,20 @@ def bilinear_taps(uv, width, height):
     return taps, weights.astype(np.float32)
 
 
+@njit(nogil=True, cache=True)
+def _weighted_taps(weights, taps, image, rows, albedo, out):
+    """out[rows] = albedo[rows] · Σ_k weights[:, k] image[taps[:, k]] in one pass (no (a, 4, 3)
+    gather of the taps): weights (a, 4) float32, taps (a, 4) int64 into image (p, 3)
+    float32, rows (a,) int64, albedo (m, 3) float32, out (m, 3) float64."""
+    for i in range(rows.shape[0]):
+        r = rows[i]
+        for c in range(3):
+            total = 0.0
+            for k in range(4):
+                total += weights[i, k] * image[taps[i, k], c]
+            out[r, c] = total * albedo[r, c]
+
+
 def lookup_image(texels, values, resolution: int):
     """A target's per-texel values as a lookup image: (res, res, 3) float32, dilated.
 
@@ -118,8 +133,11 @@ class PreparedHits:
 
     looked_up: (a,) rows of hits read from lightmaps, through `taps` (a, 4) int64 into the
     targets' concatenated flattened images and `weights` (a, 4) float32; evaluated: (b,)
-    rows evaluated on the spot; albedo: (m, 3) float32 at every hit; triangle, u, v,
-    directions: the evaluated hits' own (b,) / (b, 3).
+    rows evaluated on the spot; albedo: (m, 3) float32 at every hit.
+    For the evaluated hits: direct (b, 3) float64, their B_0 (light samples and what one
+    cosine ray from them finds of the world, emitters and area lights); onward: the
+    PreparedHits of that ray's hits (or None: no level above 0 was prepared), at rows
+    onward_rows (c,) of `evaluated`.  B_level there is direct + ρ · B_{level−1} onward.
     """
 
     count: int
@@ -128,10 +146,9 @@ class PreparedHits:
     weights: np.ndarray
     evaluated: np.ndarray
     albedo: np.ndarray
-    triangle: np.ndarray
-    u: np.ndarray
-    v: np.ndarray
-    directions: np.ndarray
+    direct: np.ndarray
+    onward: "PreparedHits" = None
+    onward_rows: np.ndarray = None
 
 
 class HitLight:
@@ -170,8 +187,13 @@ class HitLight:
         front = (self.geometry.geometric_normals[triangle] * directions).sum(axis=1) < 0.0
         return on_target & front
 
-    def prepare(self, triangle, u, v, directions, distance):
-        """PreparedHits for hits (triangle (m,) ≥ 0, u, v, distance (m,), directions (m, 3))."""
+    def prepare(self, triangle, u, v, directions, distance, depth: int, rng):
+        """PreparedHits for hits (triangle (m,) ≥ 0, u, v, distance (m,), directions (m, 3))
+        whose light will be asked for at levels up to `depth`.
+
+        Hits evaluated on the spot get their light samples and one onward cosine ray now
+        (rng), so that every level reuses them: a level then costs lookups only.
+        """
         looked = self._is_looked_up(triangle, distance, directions)
         rows = np.flatnonzero(looked)
         taps = np.zeros((len(rows), 4), np.int64)
@@ -184,55 +206,58 @@ class HitLight:
             taps[part], weights[part] = bilinear_taps(uv[part], res, res)
             taps[part] += self.image_offsets[number]
         other = np.flatnonzero(~looked)
-        return PreparedHits(len(triangle), rows, taps, weights, other,
-                            self.geometry.albedo_at(triangle, u, v).astype(np.float32), triangle[other], u[other],
-                            v[other], directions[other])
+        hits = PreparedHits(len(triangle), rows, taps, weights, other,
+                            self.geometry.albedo_at(triangle, u, v).astype(np.float32), np.zeros((len(other), 3)))
+        if len(other):
+            self._prepare_evaluated(hits, triangle[other], u[other].astype(np.float64),
+                                    v[other].astype(np.float64), directions[other], depth, rng)
+        return hits
 
-    def outgoing_prepared(self, hits: PreparedHits, level: int, rng):
-        """(m, 3) float64 ρ · B_level at prepared hits."""
-        values = np.zeros((hits.count, 3))
-        if len(hits.looked_up):
-            values[hits.looked_up] = np.einsum("ak,akc->ac", hits.weights, self.levels[level][hits.taps])
-        if len(hits.evaluated):
-            values[hits.evaluated] = self._evaluated(hits.triangle, hits.u.astype(np.float64),
-                                                     hits.v.astype(np.float64), hits.directions, level, rng)
-        return values * hits.albedo
-
-    def outgoing(self, triangle, u, v, directions, level: int, rng, distance=None):
-        """(m, 3) float64 ρ(h) · B_level(h) at hits (triangle (m,) ≥ 0, u, v (m,),
-        arriving directions (m, 3) float32, hit distances (m,) or None)."""
-        return self.outgoing_prepared(self.prepare(triangle, u, v, directions, distance), level, rng)
-
-    def _evaluated(self, triangle, u, v, directions, level, rng):
-        """B_level at hits evaluated on the spot (objects without a lightmap, near hits):
-        direct light by next-event estimation, MIS-weighted against one cosine ray that
-        finds the world, emitters and area lights (direct) or a surface whose light, one
-        level down, is indirect."""
+    def _prepare_evaluated(self, hits, triangle, u, v, directions, depth, rng):
+        """The evaluated hits' B_0 (direct light by next-event estimation, MIS-weighted
+        against one cosine ray that finds the world, emitters and area lights) and, for
+        depth ≥ 1, that ray's own hits prepared to depth − 1."""
         points, ground, shading, lifts = _hit_frames(self.geometry, triangle, u, v, directions, with_lifts=True)
         origins = offset_ray_origin(points, ground)
-        light = np.zeros((len(triangle), 3))
         environment = None if self.world is None else self.world.environment
         if self.lights or environment is not None:
-            light += irradiance_from_lights(self.tracer, self.lights, origins, shading, ground.astype(np.float64),
-                                            rng, mis=True, environment=environment, lifts=lifts,
-                                            geometry_offset=self.geometry.terminator_offset_of(triangle)) / math.pi
-        if self.hemisphere.is_empty and level < 1:
-            return light  # nothing further: no light a cosine ray could find, no bounce left
+            hits.direct += irradiance_from_lights(self.tracer, self.lights, origins, shading,
+                                                  ground.astype(np.float64), rng, mis=True, environment=environment,
+                                                  lifts=lifts,
+                                                  geometry_offset=self.geometry.terminator_offset_of(triangle)) / math.pi
+        if self.hemisphere.is_empty and depth < 1:
+            return  # nothing further: no light a cosine ray could find, no bounce asked for
         ray_d, local = sample_cosine_directions(shading, rng)
         above = np.einsum("mk,mk->m", ray_d, ground) > 0.0
         hit_triangle, hit_t, hu, hv = self.tracer.intersect(origins, ray_d, UNBOUNDED, parallel=False)
         rows = np.flatnonzero(above)
         if len(rows) and not self.hemisphere.is_empty:
             # A cosine sample's estimate of E/π is the radiance it finds.
-            light[rows] += self.hemisphere.incoming_radiance(
+            hits.direct[rows] += self.hemisphere.incoming_radiance(
                 origins[rows], ray_d[rows], local[rows, 2].astype(np.float64) / math.pi, hit_triangle[rows],
                 hit_t[rows], hu[rows], hv[rows])
-        if level >= 1:
+        if depth >= 1:
             rows = np.flatnonzero(above & (hit_triangle >= 0))
-            if len(rows):
-                light[rows] += self.outgoing(hit_triangle[rows], hu[rows], hv[rows], ray_d[rows], level - 1, rng,
-                                             hit_t[rows])
-        return light
+            hits.onward_rows = rows
+            hits.onward = self.prepare(hit_triangle[rows], hu[rows], hv[rows], ray_d[rows], hit_t[rows], depth - 1,
+                                       rng)
+
+    def outgoing_prepared(self, hits: PreparedHits, level: int):
+        """(m, 3) float64 ρ · B_level at prepared hits (prepared to a depth ≥ level)."""
+        values = np.zeros((hits.count, 3))
+        if len(hits.evaluated):
+            light = hits.direct.copy()
+            if level >= 1 and hits.onward is not None and hits.onward.count:
+                light[hits.onward_rows] += self.outgoing_prepared(hits.onward, level - 1)
+            values[hits.evaluated] = light * hits.albedo[hits.evaluated]
+        if len(hits.looked_up):
+            _weighted_taps(hits.weights, hits.taps, self.levels[level], hits.looked_up, hits.albedo, values)
+        return values
+
+    def outgoing(self, triangle, u, v, directions, level: int, rng, distance=None):
+        """(m, 3) float64 ρ(h) · B_level(h) at hits (triangle (m,) ≥ 0, u, v (m,),
+        arriving directions (m, 3) float32, hit distances (m,) or None)."""
+        return self.outgoing_prepared(self.prepare(triangle, u, v, directions, distance, level, rng), level)
 
 
 def final_gather_steps(hit_light: HitLight, surface, level: int, samples: int, seed: int = 0, stream: int = 0,

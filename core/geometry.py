@@ -106,6 +106,16 @@ class SceneGeometry:
     def triangle_count(self) -> int:
         return len(self.triangles)
 
+    @property
+    def has_smooth_triangles(self) -> bool:
+        """Whether any corner normal leans off its face (smooth shading, custom normals):
+        only then can a shadow ray need a terminator lift (core.shadow_terminator)."""
+        cached = self.__dict__.get("_has_smooth")
+        if cached is None:
+            cosine = np.einsum("tck,tk->tc", self.corner_normals, self.geometric_normals)
+            cached = self.__dict__["_has_smooth"] = bool(np.any(cosine < np.float32(1.0 - 1e-5)))
+        return cached
+
     def terminator_offset_of(self, triangle):
         """(m,) float64 Shadow Terminator Geometry Offset of the objects owning `triangle` (m,)."""
         offsets = np.array([inst.terminator_offset for inst in self.instances] + [DEFAULT_GEOMETRY_OFFSET])

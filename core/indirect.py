@@ -34,7 +34,8 @@ def _hit_frames(geometry, triangle, u, v, directions, with_lifts=False):
 
     Embree's (u, v) weight corners 1 and 2.  Returns (points (m, 3) float32, geometric
     normals (m, 3) float32, shading normals (m, 3) float64), and with `with_lifts` the
-    shadow-terminator lifts (m, 3) float64 of the hit points (core.shadow_terminator).
+    shadow-terminator lifts (m, 3) float64 of the hit points (core.shadow_terminator), or
+    None when the scene has no smooth faces.
     """
     corners = geometry.vertices[geometry.triangles[triangle]]  # (m, 3 corners, 3)
     u = np.asarray(u, dtype=np.float64)[:, None]
@@ -50,6 +51,8 @@ def _hit_frames(geometry, triangle, u, v, directions, with_lifts=False):
     ground = (ground * facing).astype(np.float32)
     if not with_lifts:
         return points.astype(np.float32), ground, shading * facing
+    if not geometry.has_smooth_triangles:
+        return points.astype(np.float32), ground, shading * facing, None
     lifts = smooth_surface_lifts(corners, normals, ground, np.concatenate([w, u, v], axis=1),
                                  np.empty((len(points), 3)))
     return points.astype(np.float32), ground, shading * facing, lifts

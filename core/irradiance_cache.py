@@ -234,7 +234,7 @@ class TexelIrradianceCache:
         self.radii = np.zeros(0, np.float32)
         self.rays_traced = 0
         self.iterations = 0
-        self._prepared = None
+        self._prepared = []  # (records slice, hit chunks, PreparedHits per chunk) per placement batch
         # trace: record rays; shade: radiance at their hits; records: irradiance,
         # gradients, radii; lookup: building the grid and querying every texel.
         self.stopwatch = _Stopwatch()
@@ -493,46 +493,38 @@ class TexelIrradianceCache:
             out[part] = value
         return out.reshape(*shape, 3)
 
-    def _prepared_chunks(self, hit_light):
-        """The hits of every stratum in SHADE_CHUNK pieces with their core.gather.PreparedHits
-        (lookup taps, albedo), made once after placement: (chunks, prepared)."""
-        if self._prepared is None:
-            _, rows, triangle, u, v, t, directions = self._strata_hits(slice(None))
-            chunks = _chunks(rows)
-
-            def prepare(part):
-                return hit_light.prepare(triangle[part], u[part], v[part], directions[part], t[part])
-
-            self._prepared = chunks, self.tracer.map_in_order(prepare, chunks)
-        return self._prepared
-
     def radiance_at_level(self, hit_light, level: int):
         """(r, M, N, 3) float64 ρ · B_level at every stratum's hit (0 for misses and dead
-        strata), from the prepared hits, on the tracer's pool."""
+        strata), from the hits prepared at placement (prepared_radiance), on the tracer's
+        pool."""
         if level == 0 and len(self.placement_radiance) == self.record_count:
             return self.placement_radiance.astype(np.float64)
         with self.stopwatch.part("shade"):
-            chunks, prepared = self._prepared_chunks(hit_light)
+            out = np.zeros((*self.hit_triangles.shape, 3))
+            for records, chunks, prepared in self._prepared:
+                def shade(number):
+                    return hit_light.outgoing_prepared(prepared[number], level)
 
-            def shade(number):
-                rng = work_item_rng(self.seed, self.stream, 3_000_017 + 7919 * level + number)
-                return hit_light.outgoing_prepared(prepared[number], level, rng)
+                out[records] = self._shade_chunks(out[records].shape[:3], chunks, shade)
+            return out
 
-            return self._shade_chunks(self.hit_triangles.shape, chunks, shade)
-
-    def gathered_radiance(self, hit_light, level: int, records=slice(None)):
-        """(r, M, N, 3) float64 ρ · B_level at the strata hits of `records` (0 for misses
-        and dead strata), evaluated in chunks on the tracer's pool."""
+    def prepared_radiance(self, hit_light, depth: int, records=slice(None)):
+        """(r, M, N, 3) float64 ρ · B_0 at the strata hits of `records` (0 for misses and
+        dead strata).  The hits are prepared for levels up to `depth` and kept
+        (core.gather.PreparedHits): later bounces re-use their lookups and the light
+        samples and onward rays of hits evaluated on the spot."""
         shape, rows, triangle, u, v, t, directions = self._strata_hits(records)
         chunks = _chunks(rows)
         first = 0 if records.start is None else records.start
 
-        def shade(number):
+        def prepare(number):
             part = chunks[number]
             rng = work_item_rng(self.seed, self.stream, 2_000_003 + 104_729 * first + number)
-            return hit_light.outgoing(triangle[part], u[part], v[part], directions[part], level, rng, t[part])
+            return hit_light.prepare(triangle[part], u[part], v[part], directions[part], t[part], depth, rng)
 
-        return self._shade_chunks(shape, chunks, shade)
+        prepared = self.tracer.map_in_order(prepare, range(len(chunks)))
+        self._prepared.append((records, chunks, prepared))
+        return self._shade_chunks(shape, chunks, lambda number: hit_light.outgoing_prepared(prepared[number], 0))
 
 
 def _chunks(rows):

@@ -7,6 +7,7 @@ columns cost the same single-threaded and never wake BLAS.
 """
 
 import numpy as np
+from numba import njit
 
 
 def dot(a, b):
@@ -19,8 +20,19 @@ def dot(a, b):
 
 def rows_times_frames(local, frames):
     """(r, s, 3) local vectors through per-row frames (r, 3, 3) (rows tangent, bitangent,
-    normal): world = local @ frame per row, as (r, s, 3), in float32 like the inputs."""
-    local = np.asarray(local, np.float32)
-    frames = np.asarray(frames, np.float32)
-    return (local[..., 0:1] * frames[:, None, 0, :] + local[..., 1:2] * frames[:, None, 1, :]
-            + local[..., 2:3] * frames[:, None, 2, :])
+    normal): world = local @ frame per row, as (r, s, 3) float32."""
+    local = np.ascontiguousarray(local, np.float32)
+    frames = np.ascontiguousarray(frames, np.float32)
+    return _rows_times_frames(local, frames, np.empty(local.shape, np.float32))
+
+
+@njit(nogil=True, cache=True)
+def _rows_times_frames(local, frames, out):
+    # One pass, no temporaries: numpy's batched matmul goes through BLAS (see above), and
+    # broadcasting three products through (r, s, 3) temporaries took 0.5 s of a 6 s bake.
+    for i in range(local.shape[0]):
+        for j in range(local.shape[1]):
+            a, b, c = local[i, j, 0], local[i, j, 1], local[i, j, 2]
+            for k in range(3):
+                out[i, j, k] = a * frames[i, 0, k] + b * frames[i, 1, k] + c * frames[i, 2, k]
+    return out
