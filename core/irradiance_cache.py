@@ -29,7 +29,7 @@ from numba import njit
 from numba import types as numba_types
 from numba.typed import Dict
 
-from .contact import FREE, FULL, points_in_contact, texel_contact_states
+from .contact import FREE, FULL, points_in_contact
 from .irradiance_grid import IrradianceGrid
 from .irradiance_records import (
     IrradianceRecords, clamp_radii_to_neighbours, clamp_validity_radii, gradients_to_world,
@@ -39,7 +39,7 @@ from .irradiance_records import (
 from .irradiance_weights import behind_epsilons, record_weight_radii
 from .ray_offset import offset_ray_origin
 from .sampling import randomly_rotated_frames
-from .texel_rays import work_item_rng
+from .texel_rays import contact_states, work_item_rng
 from .texels import FOOTPRINT_WIDTH
 from .vectors import dot
 
@@ -211,8 +211,7 @@ class TexelIrradianceCache:
             diagonal = float(np.linalg.norm(high.astype(np.float64) - low)) if count else 0.0
             self.max_radii = np.maximum(SEED_MAX_RADIUS_FACTOR * self.min_radii, AUTO_MAX_RADIUS_FRACTION * diagonal)
         self.epsilons = behind_epsilons(self.min_radii)
-        self.contact = (texel_contact_states(contact_probe, surface) if contact_probe is not None
-                        else np.full(count, FREE, np.int8))
+        self.contact = contact_states(contact_probe, surface)
         self.edge_rows, self.edge_points, self.edge_normals, self.edge_free, edge_inside = self._footprints()
         self.edge_index = np.full(count, -1, np.int64)
         self.edge_index[self.edge_rows] = np.arange(len(self.edge_rows))

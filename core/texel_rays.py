@@ -46,6 +46,18 @@ def texels_per_work_item(samples: int, count: int = 1 << 62) -> int:
     return int(np.clip(min(by_rays, by_count), MIN_TEXELS_PER_ITEM, 16384))
 
 
+def contact_states(contact_probe, surface):
+    """core.contact.texel_contact_states of a surface, probed once per (probe, surface):
+    every pass of a bake (direct light, each gather) starts rays at the same texels."""
+    if contact_probe is None:
+        return np.full(len(surface.positions), FREE, dtype=np.int8)
+    memo = surface.__dict__.setdefault("_contact_states", {})
+    states = memo.get(id(contact_probe))
+    if states is None or states[0] is not contact_probe:
+        states = memo[id(contact_probe)] = (contact_probe, texel_contact_states(contact_probe, surface))
+    return states[1]
+
+
 class TexelRays:
     """Ray generation for the k texels of one TexelSurface, `samples` rays per texel.
 
@@ -68,8 +80,7 @@ class TexelRays:
         # tilts away from the face normal (smooth shading, custom normals).  Flat faces
         # differ by float rounding only, which tilts no sampled ray measurably.
         self.tilted = np.einsum("nk,nk->n", surface.shading_normals, surface.geometric_normals) < FLAT_COSINE
-        self.contact = (texel_contact_states(contact_probe, surface) if contact_probe is not None
-                        else np.full(count, FREE, dtype=np.int8))
+        self.contact = contact_states(contact_probe, surface)
         if surface.position_dx is None:  # point samples (no footprint): the analytic tests
             self.axes = np.zeros((count, 2, 3), np.float32)
             self.inside = np.ones(count, dtype=bool)
