@@ -160,7 +160,6 @@ def irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocke
                 ray_o, ray_d, ray_t = _lifted_shadow_rays(start[rows], ray_d, ray_t, lifts[rows], cosine[rows],
                                                           face_cosine[rows], smooth[rows],
                                                           np.broadcast_to(geometry_offset, len(origins))[rows])
-                ray_o = np.where(smooth[rows, None], ray_o, origins[rows])
             shadow_length = (ray_t * (1.0 - SHADOW_SHORTEN)).astype(np.float32)
             visible = ~tracer.occluded(ray_o.astype(np.float32), ray_d.astype(np.float32), shadow_length,
                                        parallel=False)

@@ -255,13 +255,13 @@ class TexelIrradianceCache:
     def _footprints(self):
         """Footprint points of the texels a single point cannot stand for.
 
-        A texel's value is the mean over the part of its footprint (core.texels: ±¼
-        texel) inside its triangle, as Cycles' bake draws it (core.ray_kernels).  Two kinds of texels are not well
-        represented by their centre: those across their triangle's edge, whose centre lies
-        on the edge, often a room's corner where indirect light is darkest (interpolating
-        there alone baked room.blend's border ring 1.6 % darker than brute force), and
-        those across a contact outline, part of whose footprint touches another object.
-        For them records gather from, and interpolation averages over, those of the
+        A texel's value is the mean over the part of its footprint (core.texels: ±¼ texel)
+        inside its triangle, as Cycles' bake draws it (core.ray_kernels).  Two kinds of
+        texels are not well represented by their centre: those across their triangle's edge,
+        whose centre lies on the edge, often a room's corner where indirect light is darkest
+        (interpolating there alone baked room.blend's border ring 1.6 % darker than brute
+        force), and those across a contact outline, part of whose footprint touches another
+        object.  For them records gather from, and interpolation averages over, those of the
         FOOTPRINT_GRID² points of the footprint that lie in the triangle (the texel's own
         sample point if none does), leaving out the touching ones.
         Returns (rows (e,), points (e, G², 3) float32, shading normals (e, G², 3) float32,
