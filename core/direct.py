@@ -308,11 +308,13 @@ def direct_light_steps(tracer, surface, lights, world, samples: int, seed: int =
     smooth_shaded = bool(rays.tilted.any()) and surface.terminator_offset > 0.0
 
     def bake_item(index):
-        item = rays.item_rays(index, UNBOUNDED, with_normals=True, with_lifts=smooth_shaded)
+        item = rays.item_rays(index, UNBOUNDED, with_normals=True, with_lifts=smooth_shaded, with_contact=True)
         texels, origins, directions, lengths, rng, ray_normals = item[:6]
         lifts = item[6] if smooth_shaded else None
         n = texels.stop - texels.start
-        blocked_start = lengths < 0.0  # contact: no light reaches these footprint points
+        # Contact: no light reaches these footprint points.  (A cosine direction below the
+        # face, on smooth shading, blocks only that ray, not the point's light samples.)
+        blocked_start = item[-1]
         found = np.zeros((n * samples, 3))
         shading = ray_normals.astype(np.float64)  # each footprint point's own shading normal
         if uniform_sky:

@@ -119,11 +119,15 @@ class TexelRays:
         return (scratch.origins[:size], scratch.directions[:size], scratch.lengths[:size], scratch.normals[:size],
                 scratch.lifts[:size])
 
-    def item_rays(self, index, distance, with_normals=False, with_lifts=False):
+    def item_rays(self, index, distance, with_normals=False, with_lifts=False, with_contact=False):
         """Rays of work item `index`: (texels slice, origins (n·s, 3), directions (n·s, 3),
         lengths (n·s,) = distance or SKIP_DISTANCE, rng for any further sampling), then with
-        `with_normals` each ray's shading normal (n·s, 3), and with `with_lifts` each ray's
-        shadow-terminator lift (n·s, 3) (core.shadow_terminator; zero on flat texels).
+        `with_normals` each ray's shading normal (n·s, 3), with `with_lifts` each ray's
+        shadow-terminator lift (n·s, 3) (core.shadow_terminator; zero on flat texels), and
+        with `with_contact` (n·s,) bool: the ray's footprint point touches another object.
+
+        SKIP_DISTANCE marks both a direction below the geometric surface and a start in
+        contact: the first blocks only that ray, the second every light at that point.
 
         The arrays are per-thread scratch space, valid until this thread's next call.
         """
@@ -142,17 +146,19 @@ class TexelRays:
                             np.float32(distance), origins, directions, lengths,
                             normals if with_normals else normals[:0], lifts if with_lifts else lifts[:0])
         state = self.contact[texels]
-        by_texel = lengths.reshape(n, samples)
-        by_texel[state == FULL] = SKIP_DISTANCE
+        in_contact = np.zeros((n, samples), dtype=bool)
+        in_contact[state == FULL] = True
         partial = np.flatnonzero(state == PARTIAL)
         if len(partial):
             rows = partial + texels.start
             shift = np.repeat(self.origins[rows] - surface.positions[rows], samples, axis=0)
             starts = origins.reshape(n, samples, 3)[partial].reshape(-1, 3) - shift
             faces = np.repeat(surface.geometric_normals[rows], samples, axis=0)
-            touching = points_in_contact(self.contact_probe, starts, faces).reshape(-1, samples)
-            by_texel[partial] = np.where(touching, SKIP_DISTANCE, by_texel[partial])
+            in_contact[partial] = points_in_contact(self.contact_probe, starts, faces).reshape(-1, samples)
+        lengths[in_contact.reshape(-1)] = SKIP_DISTANCE
         extra = ((normals,) if with_normals else ()) + ((lifts,) if with_lifts else ())
+        if with_contact:
+            extra += (in_contact.reshape(-1),)
         return (texels, origins, directions, lengths, rng) + extra
 
 

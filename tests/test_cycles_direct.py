@@ -144,7 +144,9 @@ def test_texels_at_the_terminator_and_on_a_diagonal_match_cycles(tmp_path):
         ours = read_image(str(tmp_path / f"{name}.exr"))
         both = (theirs[..., 3] == 1) & (ours[..., 3] == 1)
         largest[name] = float(np.abs(ours[..., :3] - theirs[..., :3]).mean(axis=2)[both].max())
-        d = np.where(both, (ours[..., :3] - theirs[..., :3]).mean(axis=2), 0); np.save(f"/tmp/s3/d_{name}.npy", d); np.save(f"/tmp/s3/c_{name}.npy", theirs)
-    print(largest)
-    # Shadow-edge texels have a noise σ up to ~0.007 at 4096 samples in either bake.
-    assert max(largest.values()) < 0.025, largest
+    # Measured: ball 0.0007 (its texels see the sun unshadowed or not at all: almost no
+    # noise), floor 0.012 (texels under the shadow's edge have a noise σ up to ~0.007 at
+    # 4096 samples in either bake).  Before: ball 0.21 (faceted terminator), then 0.021 (a
+    # cosine direction below the face dropped the footprint point's light samples too),
+    # floor 0.045 (mirrored footprints on the diagonal).
+    assert largest["Ball"] < 0.005 and largest["Floor"] < 0.025, largest
