@@ -104,8 +104,8 @@ def bilinear_taps(uv, width, height):
 @njit(nogil=True, cache=True)
 def _weighted_taps(weights, taps, image, rows, albedo, out):
     """out[rows] = albedo[rows] · Σ_k weights[:, k] image[taps[:, k]] in one pass (no (a, 4, 3)
-    gather of the taps): weights (a, 4) float32, taps (a, 4) int64 into image (p, 3)
-    float32, rows (a,) int64, albedo (m, 3) float32, out (m, 3) float64."""
+    gather of the taps): weights (a, 4) float32, taps (a, 4) int32 or int64 into image
+    (p, 3) float32, rows (a,) int32, albedo (m, 3) float32, out (m, 3) float64."""
     for i in range(rows.shape[0]):
         r = rows[i]
         for c in range(3):
@@ -131,9 +131,10 @@ class PreparedHits:
     """Hits whose light is wanted at several levels (the strata of cache records): what
     does not change between levels is worked out once.
 
-    looked_up: (a,) rows of hits read from lightmaps, through `taps` (a, 4) int64 into the
-    targets' concatenated flattened images and `weights` (a, 4) float32; evaluated: (b,)
-    rows evaluated on the spot; albedo: (m, 3) float32 at every hit.
+    looked_up: (a,) int32 rows of hits read from lightmaps, through `taps` (a, 4) int32
+    (int64 past 2³¹ texels) into the targets' concatenated flattened images and `weights`
+    (a, 4) float32; evaluated: (b,) rows evaluated on the spot; albedo: (m, 3) float32 at
+    every hit.
     For the evaluated hits: direct (b, 3) float64, their B_0 (light samples and what one
     cosine ray from them finds of the world, emitters and area lights); onward: the
     PreparedHits of that ray's hits (or None: no level above 0 was prepared), at rows
@@ -170,6 +171,8 @@ class HitLight:
         self.levels = []
         sizes = [r * r for r in lookup.resolutions]
         self.image_offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
+        # Prepared taps are kept for every stratum of a cache: 16 B a hit less as int32.
+        self.tap_dtype = np.int32 if self.image_offsets[-1] < 2 ** 31 else np.int64
 
     def add_level(self, images):
         """Append B_j: per target, (res, res, 3) float32 lookup images, kept as one
@@ -195,8 +198,8 @@ class HitLight:
         (rng), so that every level reuses them: a level then costs lookups only.
         """
         looked = self._is_looked_up(triangle, distance, directions)
-        rows = np.flatnonzero(looked)
-        taps = np.zeros((len(rows), 4), np.int64)
+        rows = np.flatnonzero(looked).astype(np.int32)
+        taps = np.zeros((len(rows), 4), self.tap_dtype)
         weights = np.zeros((len(rows), 4), np.float32)
         target = self.lookup.triangle_target[triangle[rows]]
         uv = self.lookup.hit_uvs(triangle[rows], u[rows], v[rows])
@@ -204,7 +207,7 @@ class HitLight:
             part = np.flatnonzero(target == number)
             res = self.lookup.resolutions[number]
             taps[part], weights[part] = bilinear_taps(uv[part], res, res)
-            taps[part] += self.image_offsets[number]
+            taps[part] += self.image_offsets[number].astype(self.tap_dtype)
         other = np.flatnonzero(~looked)
         hits = PreparedHits(len(triangle), rows, taps, weights, other,
                             self.geometry.albedo_at(triangle, u, v).astype(np.float32), np.zeros((len(other), 3)))

@@ -476,30 +476,31 @@ class TexelIrradianceCache:
 
     def _strata_hits(self, records):
         """Flat stratum data of `records`: (shape (r, M, N), rows of the strata that hit,
-        triangle, u, v (float64), hit distances, world directions (·, 3) float32)."""
+        triangle, u, v (float32), hit distances, world directions (·, 3) float32)."""
         triangle = self.hit_triangles[records]
         shape, triangle = triangle.shape, triangle.reshape(-1)
-        return (shape, np.flatnonzero(triangle >= 0), triangle,
-                self.hit_u[records].reshape(-1).astype(np.float64), self.hit_v[records].reshape(-1).astype(np.float64),
-                self.hit_distances[records].reshape(-1),
+        return (shape, np.flatnonzero(triangle >= 0), triangle, self.hit_u[records].reshape(-1),
+                self.hit_v[records].reshape(-1), self.hit_distances[records].reshape(-1),
                 strata_to_world(self.local_directions[records], self.frames[records]).reshape(-1, 3))
 
     def _shade_chunks(self, shape, chunks, shade):
         """shade(number) → (p, 3) for each SHADE_CHUNK piece of hit rows, on the tracer's
-        pool; the results scattered into (shape…, 3) float64 (0 where nothing was hit)."""
-        out = np.zeros((int(np.prod(shape)), 3))
+        pool; the results scattered into (shape…, 3) float32 (0 where nothing was hit: the
+        records' irradiance and gradients are float32 too, and at 1024 rays per record
+        float64 here cost 24 B per stratum)."""
+        out = np.zeros((int(np.prod(shape)), 3), np.float32)
         for part, value in zip(chunks, self.tracer.map_in_order(shade, range(len(chunks)))):
             out[part] = value
         return out.reshape(*shape, 3)
 
     def radiance_at_level(self, hit_light, level: int):
-        """(r, M, N, 3) float64 ρ · B_level at every stratum's hit (0 for misses and dead
+        """(r, M, N, 3) float32 ρ · B_level at every stratum's hit (0 for misses and dead
         strata), from the hits prepared at placement (prepared_radiance), on the tracer's
         pool."""
         if level == 0 and len(self.placement_radiance) == self.record_count:
-            return self.placement_radiance.astype(np.float64)
+            return self.placement_radiance
         with self.stopwatch.part("shade"):
-            out = np.zeros((*self.hit_triangles.shape, 3))
+            out = np.zeros((*self.hit_triangles.shape, 3), np.float32)
             for records, chunks, prepared in self._prepared:
                 def shade(number):
                     return hit_light.outgoing_prepared(prepared[number], level)
@@ -508,7 +509,7 @@ class TexelIrradianceCache:
             return out
 
     def prepared_radiance(self, hit_light, depth: int, records=slice(None)):
-        """(r, M, N, 3) float64 ρ · B_0 at the strata hits of `records` (0 for misses and
+        """(r, M, N, 3) float32 ρ · B_0 at the strata hits of `records` (0 for misses and
         dead strata).  The hits are prepared for levels up to `depth` and kept
         (core.gather.PreparedHits): later bounces re-use their lookups and the light
         samples and onward rays of hits evaluated on the spot."""
@@ -519,7 +520,8 @@ class TexelIrradianceCache:
         def prepare(number):
             part = chunks[number]
             rng = work_item_rng(self.seed, self.stream, 2_000_003 + 104_729 * first + number)
-            return hit_light.prepare(triangle[part], u[part], v[part], directions[part], t[part], depth, rng)
+            return hit_light.prepare(triangle[part], u[part].astype(np.float64), v[part].astype(np.float64),
+                                     directions[part], t[part], depth, rng)
 
         prepared = self.tracer.map_in_order(prepare, range(len(chunks)))
         self._prepared.append((records, chunks, prepared))
