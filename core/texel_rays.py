@@ -27,6 +27,11 @@ RAYS_PER_WORK_ITEM = 262_144
 # item each, took 1.96 s; 4 items 1.53 s, 8 items 1.65 s.
 MIN_WORK_ITEMS = 4
 MIN_TEXELS_PER_ITEM = 16
+# ... but never fewer rays than this per item: each item costs ~1 ms of NumPy calls that
+# hold the GIL, so at 4–16 rays per texel many small items were slower than few (64²,
+# 16 samples, 3 bounces: Cornell 0.23 → 0.16 s, courtyard 0.38 → 0.28 s; 8 k or 32 k
+# rays: 0.19 / 0.35 s and 0.19 / 0.30 s; unchanged at 256 samples).
+MIN_RAYS_PER_ITEM = 16_384
 # Shading and face normals closer than this cosine (0.26°) count as the same direction.
 FLAT_COSINE = np.float32(1.0 - 1e-5)
 
@@ -38,12 +43,14 @@ def work_item_rng(seed: int, stream: int, item: int):
 
 def texels_per_work_item(samples: int, count: int = 1 << 62) -> int:
     """Texels per work item: about RAYS_PER_WORK_ITEM rays, and at most a
-    MIN_WORK_ITEMS-th of the `count` texels, so that a small object or a low sample count
-    still keeps every core busy.  From the sample count and the texel count only: the
-    random streams (one per item), and the image, are the same for any thread count."""
+    MIN_WORK_ITEMS-th of the `count` texels (but at least MIN_RAYS_PER_ITEM rays), so that
+    a small object still keeps every core busy.  From the sample count and the texel count
+    only: the random streams (one per item), and the image, are the same for any thread
+    count."""
     by_rays = RAYS_PER_WORK_ITEM // max(1, samples)
     by_count = -(-int(count) // MIN_WORK_ITEMS)
-    return int(np.clip(min(by_rays, by_count), MIN_TEXELS_PER_ITEM, 16384))
+    at_least = max(MIN_TEXELS_PER_ITEM, MIN_RAYS_PER_ITEM // max(1, samples))
+    return int(np.clip(min(by_rays, by_count), at_least, 16384))
 
 
 def contact_states(contact_probe, surface):
