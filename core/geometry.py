@@ -15,6 +15,9 @@ from .errors import BakeInputError
 from .shadow_terminator import DEFAULT_GEOMETRY_OFFSET
 from .textures import lookup_by_triangle
 
+# Shading and face normals closer than this cosine (0.26°) count as the same direction.
+FLAT_COSINE = np.float32(1.0 - 1e-5)
+
 # A triangle whose doubled area is below this fraction of its squared longest edge is a
 # sliver or a point: it has no usable normal and is neither traced nor baked.
 DEGENERATE_RELATIVE_AREA = 1e-12
@@ -113,7 +116,7 @@ class SceneGeometry:
         cached = self.__dict__.get("_has_smooth")
         if cached is None:
             cosine = np.einsum("tck,tk->tc", self.corner_normals, self.geometric_normals)
-            cached = self.__dict__["_has_smooth"] = bool(np.any(cosine < np.float32(1.0 - 1e-5)))
+            cached = self.__dict__["_has_smooth"] = bool(np.any(cosine < FLAT_COSINE))
         return cached
 
     def terminator_offset_of(self, triangle):

@@ -14,6 +14,7 @@ import threading
 import numpy as np
 
 from .contact import FREE, FULL, PARTIAL, points_in_contact, texel_contact_states
+from .geometry import FLAT_COSINE
 from .ray_kernels import SKIP_DISTANCE, fill_footprint_rays
 from .ray_offset import offset_ray_origin
 from .sampling import DIRECTION_POOL_SIZE, footprint_jitter_pool, randomly_rotated_frames, sobol_cosine_hemisphere_local
@@ -32,8 +33,6 @@ MIN_TEXELS_PER_ITEM = 16
 # 16 samples, 3 bounces: Cornell 0.23 → 0.16 s, courtyard 0.38 → 0.28 s; 8 k or 32 k
 # rays: 0.19 / 0.35 s and 0.19 / 0.30 s; unchanged at 256 samples).
 MIN_RAYS_PER_ITEM = 16_384
-# Shading and face normals closer than this cosine (0.26°) count as the same direction.
-FLAT_COSINE = np.float32(1.0 - 1e-5)
 
 
 def work_item_rng(seed: int, stream: int, item: int):

@@ -1,6 +1,8 @@
 """Scenes built with bpy for the glue and Cycles tests.  Each builder starts from an empty
 factory file so tests never depend on each other's state."""
 
+import math
+
 import numpy as np
 
 import bpy
@@ -33,6 +35,21 @@ def box_on_floor_scene(ao_distance=1.0):
     add_mesh("uv_sphere", "Ball", radius=0.4, location=(-1, 0.5, 0.4))
     bpy.ops.object.shade_smooth()
     return scene
+
+
+def glowing_panel(strength):
+    """A 1 m panel tilted over box_on_floor_scene, with a Principled material of Emission
+    Strength `strength` (its colour is the caller's): a mesh light, no lamp.
+    Returns the material's Principled BSDF node."""
+    bpy.ops.mesh.primitive_plane_add(size=1.0, location=(0.6, -0.4, 1.8), rotation=(math.radians(160), 0, 0))
+    panel = bpy.context.active_object
+    panel.name = "Panel"
+    glow = bpy.data.materials.new("Glow")
+    glow.use_nodes = True
+    panel.data.materials.append(glow)
+    principled = glow.node_tree.nodes["Principled BSDF"]
+    principled.inputs["Emission Strength"].default_value = strength
+    return principled
 
 
 def mesh_from_arrays(name, vertices, faces):

@@ -42,15 +42,8 @@ def build(kind):
     spec = LIGHTS[kind]
     if spec == "EMISSION":
         # A small glowing panel tilted over the scene: a mesh light, no lamp.
-        bpy.ops.mesh.primitive_plane_add(size=1.0, location=(0.6, -0.4, 1.8), rotation=(math.radians(160), 0, 0))
-        panel = bpy.context.active_object
-        panel.name = "Panel"
-        glow = bpy.data.materials.new("Glow")
-        glow.use_nodes = True
-        principled = glow.node_tree.nodes["Principled BSDF"]
+        principled = blend_builders.glowing_panel(8.0)
         principled.inputs["Emission Color"].default_value = (1.0, 0.7, 0.4, 1.0)
-        principled.inputs["Emission Strength"].default_value = 8.0
-        panel.data.materials.append(glow)
         return
     if spec is None:
         world = bpy.data.worlds.new("Sky")

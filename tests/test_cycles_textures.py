@@ -117,15 +117,9 @@ def test_textured_emission_matches_cycles(tmp_path):
     bpy.context.scene.world = None
     path = tmp_path / "glow.png"
     stripes_png(path, [(255, 200, 120), (40, 60, 255), (90, 90, 90)])
-    bpy.ops.mesh.primitive_plane_add(size=1.0, location=(0.6, -0.4, 1.8), rotation=(math.radians(160), 0, 0))
-    panel = bpy.context.active_object
-    panel.name = "Panel"
-    glow = bpy.data.materials.new("Glow")
-    glow.use_nodes = True
-    principled = glow.node_tree.nodes["Principled BSDF"]
-    principled.inputs["Emission Strength"].default_value = 10.0
-    glow.node_tree.links.new(image_node(glow.node_tree, path).outputs["Color"], principled.inputs["Emission Color"])
-    panel.data.materials.append(glow)
+    principled = blend_builders.glowing_panel(10.0)
+    tree = principled.id_data
+    tree.links.new(image_node(tree, path).outputs["Color"], principled.inputs["Emission Color"])
     # 1024 samples: a striped emitter is noisier than a plain one (at 256 two gibake seeds
     # differ by 5 % blurred RMSE on a half-black panel; 2.3 % against Cycles here).
     bake_and_compare(tmp_path, OBJECTS, {"DIRECT"}, "direct", samples=1024)
