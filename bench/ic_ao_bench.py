@@ -120,10 +120,16 @@ def plot(results, path):
 
 
 def main(argv=None):
+    global RESOLUTION
     parser = argparse.ArgumentParser(prog="python -m gibake.bench.ic_ao_bench", description=__doc__.split("\n")[0])
     parser.add_argument("--out", default=os.path.join(common.ROOT, "bench", "results"))
     parser.add_argument("--scenes", nargs="+", default=list(SCENES), choices=list(SCENES))
+    parser.add_argument("--resolution", type=int, default=RESOLUTION,
+                        help="texels per side per object; other than the default, the files are "
+                             "ic_ao_bench_<res>.json/.png (issue 5's scaling with resolution)")
     args = parser.parse_args(argv)
+    stem = "ic_ao_bench" if args.resolution == RESOLUTION else f"ic_ao_bench_{args.resolution}"
+    RESOLUTION = args.resolution
     os.makedirs(args.out, exist_ok=True)
     work_root = tempfile.mkdtemp(prefix="gibake_ic_ao_bench_")
     os.environ["GIBAKE_CACHE_DIR"] = os.path.join(work_root, "unwrap-cache")
@@ -138,9 +144,9 @@ def main(argv=None):
     finally:
         shutil.rmtree(work_root, ignore_errors=True)
     results["bench_seconds"] = time.perf_counter() - started
-    with open(os.path.join(args.out, "ic_ao_bench.json"), "w", encoding="utf-8") as f:
+    with open(os.path.join(args.out, stem + ".json"), "w", encoding="utf-8") as f:
         json.dump(results, f, indent=2, default=str)
-    plot(results, os.path.join(args.out, "ic_ao_bench.png"))
+    plot(results, os.path.join(args.out, stem + ".png"))
     print(f"{'scene':10} {'curve':8} {'setting':22} {'seconds':>8} {'RMSE':>9} {'records':>8} {'×brute':>7}")
     for name, data in results["scenes"].items():
         for r in data["runs"]:

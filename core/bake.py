@@ -18,8 +18,8 @@ import numpy as np
 
 from . import memory
 from .ao import ao_brute_force_steps
-from .direct import direct_light_steps
-from .gather import HitLight, LightmapLookup, final_gather_steps, lookup_image
+from .direct import STEP_RAYS, direct_light_pass, direct_light_steps
+from .gather import HitLight, LightmapLookup, final_gather_pass, lookup_image
 from .indirect import indirect_light_steps
 from .irradiance_cache import CacheSettings, TexelIrradianceCache, record_debug_image
 from .contact import contact_probe_for
@@ -28,6 +28,7 @@ from .errors import BakeCancelled, BakeInputError
 from .lights import SunLight
 from .images import write_image
 from .log import BakeLog
+from .texel_rays import fill_passes
 from .texels import rasterize_texels, texel_surface
 from .tracer import Tracer, default_thread_count
 from .unwrap import unwrap_xatlas
@@ -438,14 +439,19 @@ def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, shou
     # share of emitters and area lights) themselves, so the direct pass keeps only its light
     # samples for the texel's value (core.gather.final_gather_steps, `hemisphere`).
     shared_rays = settings.lighting == "full" and settings.method != "ic"
-    direct, sampled = [], []
-    for order, target in enumerate(work):
-        parts = yield from run(lambda: direct_light_steps(
-            tracer, target.surface, scene_lights.lights, world, settings.texel_samples, settings.seed, stream=order,
-            contact_probe=target.contact_probe, should_stop=should_stop, split=shared_rays),
-            f"direct light on {target.lightmap.name}", target.texels.count)
-        direct.append(parts.sum(axis=1) if shared_rays else parts)
-        sampled.append(parts[:, 0] if shared_rays else parts)
+    # Every object's items run as one stream per pass (core.texel_rays.fill_passes).
+    names = ", ".join(t.lightmap.name for t in work) if len(work) <= 3 else f"{len(work)} objects"
+    texel_count = sum(t.texels.count for t in work)
+    # What the direct pass's cosine rays find then only feeds the first gather's lookups
+    # (B_0), so it takes as few rays as an intermediate gather pass.
+    hemisphere_samples = _pass_samples(settings.texel_samples, 0, -1) if shared_rays else None
+    all_parts = yield from run(lambda: fill_passes(tracer, [direct_light_pass(
+        tracer, target.surface, scene_lights.lights, world, settings.texel_samples, settings.seed, stream=order,
+        contact_probe=target.contact_probe, split=shared_rays, hemisphere_samples=hemisphere_samples)
+        for order, target in enumerate(work)],
+        should_stop, STEP_RAYS), f"direct light on {names}", texel_count)
+    direct = [parts.sum(axis=1) if shared_rays else parts for parts in all_parts]
+    sampled = [parts[:, 0] if shared_rays else parts for parts in all_parts]
     lookup = LightmapLookup(geometry, [t.lightmap.instance_index for t in work],
                             [t.lightmap.corner_uvs for t in work], [t.lightmap.resolution for t in work])
     hit_light = HitLight(tracer, geometry, lookup, scene_lights.lights, world)
@@ -463,21 +469,21 @@ def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, shou
                 message = f"placing records on {target.lightmap.name}"
                 caches.append((yield from _placed_cache(settings, tracer, target, order, timer, result_cache,
                                                         lambda f: (done_work / total_work, message), hit_light)))
-        indirect = []
-        for order, target in enumerate(work):
-            if caches:
+        if caches:
+            indirect = []
+            for order, target in enumerate(work):
                 with timer.stage("trace"):
                     radiance = caches[order].radiance_at_level(hit_light, bounce - 1)
                     indirect.append((caches[order].interpolate(radiance) / math.pi).astype(np.float32))
                 done_work += target.texels.count
                 yield (done_work / total_work, f"bounce {bounce} on {target.lightmap.name}")
-                continue
-            stream = 1 + bounce * len(work) + order
-            indirect.append((yield from run(lambda: final_gather_steps(
-                hit_light, target.surface, bounce - 1, _pass_samples(settings.samples, bounce, passes - 1),
-                settings.seed, stream=stream, contact_probe=target.contact_probe, should_stop=should_stop,
-                hemisphere=hit_light.hemisphere if shared_rays else None),
-                f"bounce {bounce} on {target.lightmap.name}", target.texels.count)))
+        else:
+            samples = _pass_samples(settings.samples, bounce, passes - 1)
+            indirect = yield from run(lambda: fill_passes(tracer, [final_gather_pass(
+                hit_light, target.surface, bounce - 1, samples, settings.seed, stream=1 + bounce * len(work) + order,
+                contact_probe=target.contact_probe, hemisphere=hit_light.hemisphere if shared_rays else None)
+                for order, target in enumerate(work)], should_stop, STEP_RAYS), f"bounce {bounce} on {names}",
+                texel_count)
         # With shared rays `indirect` holds the cosine rays' direct share too.
         light = [d + i for d, i in zip(sampled if shared_rays else direct, indirect)]
     return light if settings.lighting == "full" else indirect

@@ -29,7 +29,7 @@ from .lights import (
     spot_attenuation,
 )
 from .shadow_terminator import terminator_offset_amount
-from .texel_rays import TexelRays, fill_items
+from .texel_rays import TexelPass, TexelRays, fill_passes
 from .vectors import dot
 
 STEP_RAYS = 1_000_000
@@ -287,6 +287,15 @@ class HemisphereLight:
 def direct_light_steps(tracer, surface, lights, world, samples: int, seed: int = 0, stream: int = 0,
                        contact_probe=None, should_stop=None, split=False):
     """Direct light per texel, as steps (fraction yielded); returns (k, 3) float32 E/π.
+    Arguments as direct_light_pass."""
+    texel_pass = direct_light_pass(tracer, surface, lights, world, samples, seed, stream, contact_probe, split)
+    return (yield from fill_passes(tracer, [texel_pass], should_stop, STEP_RAYS))[0]
+
+
+def direct_light_pass(tracer, surface, lights, world, samples: int, seed: int = 0, stream: int = 0,
+                      contact_probe=None, split=False, hemisphere_samples=None):
+    """Direct light per texel as a core.texel_rays.TexelPass, whose values become (k, 3)
+    float32 E/π.
 
     lights: list of core.lights lights; world: core.lights.WorldLight, a (3,) radiance of a
     uniform sky, or None.  samples: footprint rays per texel, each sampling every light
@@ -295,17 +304,22 @@ def direct_light_steps(tracer, surface, lights, world, samples: int, seed: int =
     cosine rays found (the world, and MIS's share of emitters and area lights); their sum
     is the direct light.  A final gather can then find the second part with its own rays
     (core.gather.final_gather_steps, `hemisphere`).
+    hemisphere_samples: with split, how many of each texel's rays (the first ones: a prefix
+    of a Sobol set of 2^k points is itself stratified) also find what their cosine rays
+    meet; None: all.  When a gather finds that part itself, [:, 1] only feeds the first
+    gather's lookups, where each texel is averaged with many others.
     """
     count = len(surface.positions)
     light_values = np.zeros((count, 2, 3) if split else (count, 3), dtype=np.float32)
     world = as_world_light(world)
     if count == 0 or (not lights and world is None):
-        return light_values
+        return TexelPass(values=light_values)
     rays = TexelRays(surface, samples, seed, stream, contact_probe)
     hemisphere = HemisphereLight(lights, world)
     environment = None if world is None else world.environment
     uniform_sky = world is not None and environment is None and not hemisphere.needs_closest_hit
     smooth_shaded = bool(rays.tilted.any()) and surface.terminator_offset > 0.0
+    cosine_samples = samples if not split or hemisphere_samples is None else max(1, min(samples, hemisphere_samples))
 
     def bake_item(index):
         item = rays.item_rays(index, UNBOUNDED, with_normals=True, with_lifts=smooth_shaded, with_contact=True)
@@ -315,24 +329,29 @@ def direct_light_steps(tracer, surface, lights, world, samples: int, seed: int =
         # Contact: no light reaches these footprint points.  (A cosine direction below the
         # face, on smooth shading, blocks only that ray, not the point's light samples.)
         blocked_start = item[-1]
-        found = np.zeros((n * samples, 3))
         shading = ray_normals.astype(np.float64)  # each footprint point's own shading normal
+        if cosine_samples < samples:
+            pick = (np.arange(n)[:, None] * samples + np.arange(cosine_samples)[None, :]).reshape(-1)
+            o, d, t, normal = origins[pick], directions[pick], lengths[pick], ray_normals[pick]
+        else:
+            o, d, t, normal = origins, directions, lengths, ray_normals
+        found = np.zeros((n * cosine_samples, 3))
         if uniform_sky:
             # Cosine-weighted rays: E/π of a uniform sky is L · the unoccluded fraction.
-            open_sky = ~tracer.occluded(origins, directions, lengths, parallel=False)
+            open_sky = ~tracer.occluded(o, d, t, parallel=False)
             found += open_sky[:, None] * (math.pi * world.radiance)[None, :]
         elif not hemisphere.is_empty:
             # What the texel's own cosine ray finds: E = π L for pdf cos θ / π.
-            cosine_pdf = np.einsum("mk,mk->m", directions, shading) / math.pi
-            found += math.pi * hemisphere.along_rays(tracer, origins, directions, cosine_pdf, lengths)
+            cosine_pdf = np.einsum("mk,mk->m", d, normal).astype(np.float64) / math.pi
+            found += math.pi * hemisphere.along_rays(tracer, o, d, cosine_pdf, t)
         ground = np.repeat(surface.geometric_normals[texels], samples, axis=0).astype(np.float64)
         sampled = irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocked_start, mis=True,
                                          environment=environment, lifts=lifts,
                                          geometry_offset=surface.terminator_offset)
         sampled = sampled.reshape(n, samples, 3).mean(axis=1) / math.pi
-        found = found.reshape(n, samples, 3).mean(axis=1) / math.pi
+        found = found.reshape(n, cosine_samples, 3).mean(axis=1) / math.pi
         if split:
             return np.stack([sampled, found], axis=1).astype(np.float32)
         return (sampled + found).astype(np.float32)
 
-    return (yield from fill_items(tracer, rays, bake_item, light_values, should_stop, STEP_RAYS))
+    return TexelPass(rays, bake_item, light_values)

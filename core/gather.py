@@ -32,7 +32,7 @@ from .indirect import _hit_frames
 from .lights import as_world_light
 from .ray_offset import offset_ray_origin
 from .sampling import sample_cosine_directions
-from .texel_rays import TexelRays, fill_items
+from .texel_rays import TexelPass, TexelRays, fill_passes
 
 STEP_RAYS = 1_000_000
 # Texels of dilation past chart borders in the lookup images: a bilinear tap at a chart's
@@ -43,7 +43,14 @@ LOOKUP_MARGIN = 2
 # as a wide smear (the underside of a ball over its own shadow).
 # Measured on a ball resting on a floor at 32² (blurred relative RMSE vs Cycles, path
 # tracer 1.2 %): 0 → 8 %, 2 → 1.8 %, 4 → 1.25 %, 8 → 1.3 % with the floor noisier.
-NEAR_HIT_TEXELS = 4.0
+# But every evaluated hit costs light samples and an onward ray, and a single sample is
+# noisier than a texel mean: on the bench scenes at 64² (full light vs Cycles 2 × 4096
+# samples) 4 evaluated 21 % (Cornell) and 32 % (courtyard) of the gathers' hits, and 2
+# gives a lower RMSE at 16–256 samples on both (Cornell 0.1006 → 0.0988 at 16, courtyard
+# 0.0156 → 0.0151) and at 1024 the same within noise (0.0128 → 0.0127, 0.0014 → 0.0015),
+# in 12–18 % less time.  The irradiance cache too: Cornell 128² indirect RMSE 0.00391 →
+# 0.00378.
+NEAR_HIT_TEXELS = 2.0
 
 
 class LightmapLookup:
@@ -70,11 +77,6 @@ class LightmapLookup:
             self.texel_size[start:stop] = _texel_world_size(geometry, start, stop, self.triangle_uvs[start:stop],
                                                             self.resolutions[number])
 
-    def hit_uvs(self, triangle, u, v):
-        """Bake UVs at hits: (m, 2) float64 (Embree's u, v weight corners 1 and 2)."""
-        corners = self.triangle_uvs[triangle].astype(np.float64)
-        return corners[:, 0] * (1.0 - u - v)[:, None] + corners[:, 1] * u[:, None] + corners[:, 2] * v[:, None]
-
 
 def _texel_world_size(geometry, start, stop, triangle_uvs, resolution):
     """(t,) float32 edge length of a texel on each triangle, from its world and UV areas."""
@@ -87,32 +89,76 @@ def _texel_world_size(geometry, start, stop, triangle_uvs, resolution):
         return np.sqrt(np.where(texel_area > 1e-12, world_area / np.maximum(texel_area, 1e-300), np.inf)).astype(np.float32)
 
 
-def bilinear_taps(uv, width, height):
-    """The 4 texels and weights of a bilinear sample at (m, 2) UVs (texel centres at
-    (i + ½)/w, clamped at the borders): (flat indices (m, 4) int64, weights (m, 4) float32)."""
-    x = np.clip(uv[:, 0] * width - 0.5, 0.0, width - 1.0)
-    y = np.clip(uv[:, 1] * height - 0.5, 0.0, height - 1.0)
-    x0 = np.minimum(x.astype(np.int64), width - 1)
-    y0 = np.minimum(y.astype(np.int64), height - 1)
-    x1, y1 = np.minimum(x0 + 1, width - 1), np.minimum(y0 + 1, height - 1)
+@njit(nogil=True, cache=True)
+def _add_bilinear(out, r, rho, image, base, res, uv_x, uv_y):
+    """out[r] += rho · the bilinear sample at (uv_x, uv_y) of the res × res image starting
+    at row `base` of image (·, 3) float32: texel centres at (i + ½)/res, clamped at the
+    borders (the lightmap is dilated past its charts, core.dilate).  rho: (3,) albedo."""
+    x = min(max(uv_x * res - 0.5, 0.0), res - 1.0)
+    y = min(max(uv_y * res - 0.5, 0.0), res - 1.0)
+    x0, y0 = min(int(x), res - 1), min(int(y), res - 1)
+    x1, y1 = min(x0 + 1, res - 1), min(y0 + 1, res - 1)
     fx, fy = x - x0, y - y0
-    taps = np.stack([y0 * width + x0, y0 * width + x1, y1 * width + x0, y1 * width + x1], axis=1)
-    weights = np.stack([(1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy], axis=1)
-    return taps, weights.astype(np.float32)
+    t00, t01 = base + y0 * res + x0, base + y0 * res + x1
+    t10, t11 = base + y1 * res + x0, base + y1 * res + x1
+    w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
+    for k in range(3):
+        out[r, k] += rho[k] * (w00 * image[t00, k] + w01 * image[t01, k] + w10 * image[t10, k] + w11 * image[t11, k])
 
 
 @njit(nogil=True, cache=True)
-def _weighted_taps(weights, taps, image, rows, albedo, out):
-    """out[rows] = albedo[rows] · Σ_k weights[:, k] image[taps[:, k]] in one pass (no (a, 4, 3)
-    gather of the taps): weights (a, 4) float32, taps (a, 4) int32 or int64 into image
-    (p, 3) float32, rows (a,) int32, albedo (m, 3) float32, out (m, 3) float64."""
-    for i in range(rows.shape[0]):
-        r = rows[i]
-        for c in range(3):
-            total = 0.0
-            for k in range(4):
-                total += weights[i, k] * image[taps[i, k], c]
-            out[r, c] = total * albedo[r, c]
+def bilinear_lookup(image, uv):
+    """(m, 3) float64 bilinear samples of one (res, res, 3) float32 image at (m, 2) UVs, as
+    the gather reads lightmaps (_add_bilinear)."""
+    res = image.shape[0]
+    flat = image.reshape(-1, 3)
+    out = np.zeros((uv.shape[0], 3))
+    one = np.ones(3)
+    for i in range(uv.shape[0]):
+        _add_bilinear(out, i, one, flat, 0, res, uv[i, 0], uv[i, 1])
+    return out
+
+
+@njit(nogil=True, cache=True)
+def _is_looked_up_at(t, distance, direction, triangle_target, texel_size, geometric_normals, near_texels):
+    """Whether a hit on triangle t is read from a lightmap (HitLight._is_looked_up)."""
+    if triangle_target[t] < 0 or distance < near_texels * texel_size[t]:
+        return False
+    n = geometric_normals[t]
+    return n[0] * direction[0] + n[1] * direction[1] + n[2] * direction[2] < 0.0
+
+
+@njit(nogil=True, cache=True)
+def _looked_up_mask(triangle, distance, directions, triangle_target, texel_size, geometric_normals, near_texels):
+    """(m,) bool _is_looked_up_at per hit: triangle (m,) int32, distance (m,) float32,
+    directions (m, 3) float32."""
+    looked = np.zeros(triangle.shape[0], np.bool_)
+    for i in range(triangle.shape[0]):
+        looked[i] = _is_looked_up_at(triangle[i], distance[i], directions[i], triangle_target, texel_size,
+                                     geometric_normals, near_texels)
+    return looked
+
+
+@njit(nogil=True, cache=True)
+def _add_looked_up(triangle, u, v, rows, triangle_target, triangle_uvs, resolutions, image_offsets, image, albedo,
+                   hit_albedo, out):
+    """out[rows[i]] += ρ · the lightmap `image` (Σ res², 3) float32 at each hit (triangle
+    (a,) int32 on a target, Embree u, v (a,) float32), without the GIL.
+
+    triangle_uvs (T, 3, 2), triangle_target (T,): LightmapLookup's; resolutions,
+    image_offsets (targets,) int64; ρ: albedo (T, 3) float32 per triangle, or hit_albedo
+    (a, 3) per hit where it is given (textured scenes; else (0, 3)); out (·, 3) float64.
+    """
+    per_hit = hit_albedo.shape[0] == triangle.shape[0]
+    for i in range(triangle.shape[0]):
+        t = triangle[i]
+        number = triangle_target[t]
+        a, b = np.float64(u[i]), np.float64(v[i])
+        c = triangle_uvs[t]
+        uv_x = np.float64(c[0, 0]) * (1.0 - a - b) + np.float64(c[1, 0]) * a + np.float64(c[2, 0]) * b
+        uv_y = np.float64(c[0, 1]) * (1.0 - a - b) + np.float64(c[1, 1]) * a + np.float64(c[2, 1]) * b
+        _add_bilinear(out, rows[i], hit_albedo[i] if per_hit else albedo[t], image, image_offsets[number],
+                      resolutions[number], uv_x, uv_y)
 
 
 def lookup_image(texels, values, resolution: int):
@@ -131,20 +177,22 @@ class PreparedHits:
     """Hits whose light is wanted at several levels (the strata of cache records): what
     does not change between levels is worked out once.
 
-    looked_up: (a,) int32 rows of hits read from lightmaps, through `taps` (a, 4) int32
-    (int64 past 2³¹ texels) into the targets' concatenated flattened images and `weights`
-    (a, 4) float32; evaluated: (b,) rows evaluated on the spot; albedo: (m, 3) float32 at
-    every hit.
-    For the evaluated hits: direct (b, 3) float64, their B_0 (light samples and what one
-    cosine ray from them finds of the world, emitters and area lights); onward: the
-    PreparedHits of that ray's hits (or None: no level above 0 was prepared), at rows
-    onward_rows (c,) of `evaluated`.  B_level there is direct + ρ · B_{level−1} onward.
+    looked_up: (a,) int32 rows of hits read from lightmaps, on `triangle` (a,) int32 at
+    Embree `u`, `v` (a,) float32 (16 B a hit: the cache keeps one per stratum), with
+    looked_albedo (a, 3) float32 where albedo is textured, else (0, 3) (per triangle).
+    evaluated: (b,) rows evaluated on the spot, their albedo (b, 3) float32 and direct
+    (b, 3) float64, their B_0 (light samples and what one cosine ray from them finds of
+    the world, emitters and area lights); onward: the PreparedHits of that ray's hits (or
+    None: no level above 0 was prepared), at rows onward_rows (c,) of `evaluated`.
+    B_level there is direct + ρ · B_{level−1} onward.
     """
 
     count: int
     looked_up: np.ndarray
-    taps: np.ndarray
-    weights: np.ndarray
+    triangle: np.ndarray
+    u: np.ndarray
+    v: np.ndarray
+    looked_albedo: np.ndarray
     evaluated: np.ndarray
     albedo: np.ndarray
     direct: np.ndarray
@@ -171,12 +219,12 @@ class HitLight:
         self.levels = []
         sizes = [r * r for r in lookup.resolutions]
         self.image_offsets = np.concatenate([[0], np.cumsum(sizes)]).astype(np.int64)
-        # Prepared taps are kept for every stratum of a cache: 16 B a hit less as int32.
-        self.tap_dtype = np.int32 if self.image_offsets[-1] < 2 ** 31 else np.int64
+        self.resolutions = np.asarray(lookup.resolutions, dtype=np.int64)
+        self.textured = geometry.triangle_albedo_texture is not None and bool(geometry.textures)
 
     def add_level(self, images):
         """Append B_j: per target, (res, res, 3) float32 lookup images, kept as one
-        (Σ res², 3) array that prepared taps index (offsets: image_offsets)."""
+        (Σ res², 3) array (offsets: image_offsets)."""
         self.levels.append(np.concatenate([image.reshape(-1, 3) for image in images]))
 
     def _is_looked_up(self, triangle, distance, directions):
@@ -184,11 +232,35 @@ class HitLight:
         hits, nor hits on a face's back: a lightmap holds the light on its front side, and a
         back-face hit is on the far side of a wall (a ray starting inside coincident or
         intersecting parts of one object), where the light is the back side's own."""
-        on_target = self.lookup.triangle_target[triangle] >= 0
-        if distance is not None:
-            on_target &= distance >= NEAR_HIT_TEXELS * self.lookup.texel_size[triangle]
-        front = (self.geometry.geometric_normals[triangle] * directions).sum(axis=1) < 0.0
-        return on_target & front
+        if distance is None:
+            distance = np.full(len(triangle), np.inf, np.float32)
+        return _looked_up_mask(np.ascontiguousarray(triangle, np.int32), np.ascontiguousarray(distance, np.float32),
+                               np.ascontiguousarray(directions, np.float32), self.lookup.triangle_target,
+                               self.lookup.texel_size, self.geometry.geometric_normals, NEAR_HIT_TEXELS)
+
+    def _hit_albedo(self, triangle, u, v):
+        """(m, 3) float32 albedo at hits where it is textured, else (0, 3) (_add_looked_up
+        then reads it per triangle)."""
+        if not self.textured:
+            return np.zeros((0, 3), np.float32)
+        return self.geometry.albedo_at(triangle, u, v).astype(np.float32)
+
+    def add_looked_up(self, triangle, u, v, distance, directions, level: int, rows, out):
+        """out[rows[i]] += ρ · B_level at the hits that are read from lightmaps, checked and
+        read in one compiled pass (arguments as outgoing; rows (m,) int into out (·, 3)
+        float64); returns which those were: (m,) bool.  The others are left to the caller."""
+        looked = self._is_looked_up(triangle, distance, directions)
+        picked = np.flatnonzero(looked)
+        self._add_level(triangle[picked], u[picked], v[picked], rows[picked], level,
+                        self._hit_albedo(triangle[picked], u[picked], v[picked]), out)
+        return looked
+
+    def _add_level(self, triangle, u, v, rows, level, hit_albedo, out):
+        lookup = self.lookup
+        _add_looked_up(np.ascontiguousarray(triangle, np.int32), np.ascontiguousarray(u, np.float32),
+                       np.ascontiguousarray(v, np.float32), np.ascontiguousarray(rows, np.int64),
+                       lookup.triangle_target, lookup.triangle_uvs, self.resolutions, self.image_offsets,
+                       self.levels[level], self.geometry.triangle_albedo, hit_albedo, out)
 
     def prepare(self, triangle, u, v, directions, distance, depth: int, rng):
         """PreparedHits for hits (triangle (m,) ≥ 0, u, v, distance (m,), directions (m, 3))
@@ -199,21 +271,15 @@ class HitLight:
         """
         looked = self._is_looked_up(triangle, distance, directions)
         rows = np.flatnonzero(looked).astype(np.int32)
-        taps = np.zeros((len(rows), 4), self.tap_dtype)
-        weights = np.zeros((len(rows), 4), np.float32)
-        target = self.lookup.triangle_target[triangle[rows]]
-        uv = self.lookup.hit_uvs(triangle[rows], u[rows], v[rows])
-        for number in np.unique(target):
-            part = np.flatnonzero(target == number)
-            res = self.lookup.resolutions[number]
-            taps[part], weights[part] = bilinear_taps(uv[part], res, res)
-            taps[part] += self.image_offsets[number].astype(self.tap_dtype)
         other = np.flatnonzero(~looked)
-        hits = PreparedHits(len(triangle), rows, taps, weights, other,
-                            self.geometry.albedo_at(triangle, u, v).astype(np.float32), np.zeros((len(other), 3)))
+        lu, lv = np.asarray(u[rows], np.float32), np.asarray(v[rows], np.float32)
+        hits = PreparedHits(len(triangle), rows, triangle[rows].astype(np.int32), lu, lv,
+                            self._hit_albedo(triangle[rows], lu, lv), other,
+                            self.geometry.albedo_at(triangle[other], u[other], v[other]).astype(np.float32),
+                            np.zeros((len(other), 3)))
         if len(other):
-            self._prepare_evaluated(hits, triangle[other], u[other].astype(np.float64),
-                                    v[other].astype(np.float64), directions[other], depth, rng)
+            self._prepare_evaluated(hits, triangle[other], np.asarray(u[other], np.float64),
+                                    np.asarray(v[other], np.float64), directions[other], depth, rng)
         return hits
 
     def _prepare_evaluated(self, hits, triangle, u, v, directions, depth, rng):
@@ -252,9 +318,9 @@ class HitLight:
             light = hits.direct.copy()
             if level >= 1 and hits.onward is not None and hits.onward.count:
                 light[hits.onward_rows] += self.outgoing_prepared(hits.onward, level - 1)
-            values[hits.evaluated] = light * hits.albedo[hits.evaluated]
+            values[hits.evaluated] = light * hits.albedo
         if len(hits.looked_up):
-            _weighted_taps(hits.weights, hits.taps, self.levels[level], hits.looked_up, hits.albedo, values)
+            self._add_level(hits.triangle, hits.u, hits.v, hits.looked_up, level, hits.looked_albedo, values)
         return values
 
     def outgoing(self, triangle, u, v, directions, level: int, rng, distance=None):
@@ -266,6 +332,15 @@ class HitLight:
 def final_gather_steps(hit_light: HitLight, surface, level: int, samples: int, seed: int = 0, stream: int = 0,
                        contact_probe=None, should_stop=None, hemisphere=None):
     """One gather pass over a target's texels, as steps; returns (k, 3) float32 I_{level+1}.
+    Arguments as final_gather_pass."""
+    texel_pass = final_gather_pass(hit_light, surface, level, samples, seed, stream, contact_probe, hemisphere)
+    return (yield from fill_passes(hit_light.tracer, [texel_pass], should_stop, STEP_RAYS))[0]
+
+
+def final_gather_pass(hit_light: HitLight, surface, level: int, samples: int, seed: int = 0, stream: int = 0,
+                      contact_probe=None, hemisphere=None):
+    """One gather pass over a target's texels as a core.texel_rays.TexelPass, whose values
+    become (k, 3) float32 I_{level+1}.
 
     Each footprint ray (core.texel_rays) takes ρ · B_level at its first hit.
     hemisphere: a core.direct.HemisphereLight, or None.  Given, each ray also counts what
@@ -278,7 +353,7 @@ def final_gather_steps(hit_light: HitLight, surface, level: int, samples: int, s
     count = len(surface.positions)
     values = np.zeros((count, 3), dtype=np.float32)
     if count == 0:
-        return values
+        return TexelPass(values=values)
     tracer = hit_light.tracer
     rays = TexelRays(surface, samples, seed, stream, contact_probe)
     with_sky = hemisphere is not None and not hemisphere.is_empty
@@ -294,9 +369,17 @@ def final_gather_steps(hit_light: HitLight, surface, level: int, samples: int, s
             cosine_pdf = np.einsum("mk,mk->m", directions[alive], item[5][alive]) / math.pi
             total[alive] = hemisphere.incoming_radiance(origins[alive], directions[alive], cosine_pdf, triangle,
                                                         distance, u, v)
-        hit = triangle >= 0
+        hit = np.flatnonzero(triangle >= 0)
         rows = alive[hit]
-        total[rows] += hit_light.outgoing(triangle[hit], u[hit], v[hit], directions[rows], level, rng, distance[hit])
+        # Most hits are read from the lightmaps in one compiled pass; the rest (near hits,
+        # other objects, back faces) are evaluated on the spot.
+        looked = hit_light.add_looked_up(triangle[hit], u[hit], v[hit], distance[hit], directions[rows], level,
+                                         rows, total)
+        evaluated = np.flatnonzero(~looked)
+        if len(evaluated):
+            pick = hit[evaluated]
+            total[rows[evaluated]] += hit_light.outgoing(triangle[pick], u[pick], v[pick], directions[rows[evaluated]],
+                                                         level, rng, distance[pick])
         return total.reshape(n, samples, 3).mean(axis=1).astype(np.float32)
 
-    return (yield from fill_items(tracer, rays, bake_item, values, should_stop, STEP_RAYS))
+    return TexelPass(rays, bake_item, values)

@@ -10,6 +10,8 @@ each with its own random stream, so results do not depend on the thread count.
 """
 
 import threading
+from dataclasses import dataclass
+from typing import Callable
 
 import numpy as np
 
@@ -168,41 +170,61 @@ class TexelRays:
         return (texels, origins, directions, lengths, rng) + extra
 
 
-def run_items(tracer, rays: TexelRays, bake_item, should_stop=None, step_rays=2_000_000):
-    """Drive bake_item(index) over every work item on the tracer's pool, in order.
+@dataclass
+class TexelPass:
+    """One estimator's work over one object's texels: `bake_item(index)` returns the
+    values of work item `index` of `rays`, written into `values` (k, …) at its texels.
+    rays None: nothing to trace (`values` is the answer as it is)."""
 
-    A generator yielding (fraction, [(texels slice, result), ...]) about every `step_rays`
-    rays.  A sliding window of 2 items per thread keeps every thread busy with no barrier;
-    results come in item order, so the output does not depend on timing.
+    rays: TexelRays = None
+    bake_item: Callable = None
+    values: np.ndarray = None
+
+    @property
+    def items(self):
+        return [] if self.rays is None else self.rays.items
+
+
+def fill_passes(tracer, passes, should_stop=None, step_rays=2_000_000):
+    """Run every work item of several passes (e.g. one per object) on the tracer's pool as
+    one stream, writing the results into each pass's `values`.
+
+    A generator yielding the fraction of rays done about every `step_rays` rays; returns
+    the list of the passes' values.  A sliding window of 2 items per thread keeps every
+    thread busy with no barrier, not even between passes: at 4–16 rays per texel an object
+    is one or two items, and a pass per object left one core idle at every object's end
+    (Cornell 64², 16 samples: two threads were no faster than one).  Results come in item
+    order and each item has its own random stream, so the output does not depend on timing
+    or thread count.
     """
     from .errors import BakeCancelled
 
-    def guarded(index):
+    work = [(number, index) for number, p in enumerate(passes) for index in range(len(p.items))]
+    rays_of = [(item.stop - item.start) * p.rays.samples for p in passes for item in p.items]
+    total_rays = max(1, sum(rays_of))
+
+    def guarded(position):
         if should_stop is not None and should_stop():
             return None
-        return bake_item(index)
+        number, index = work[position]
+        return passes[number].bake_item(index)
 
-    done_rays, next_report, ready = 0, step_rays, []
-    total = len(rays.items)
-    for index, value in tracer.imap_in_order(guarded, range(total), 2 * tracer.threads):
+    done_rays, next_report = 0, step_rays
+    for position, value in tracer.imap_in_order(guarded, range(len(work)), 2 * tracer.threads):
         if value is None:
             raise BakeCancelled("bake cancelled")
-        texels = rays.items[index]
-        ready.append((texels, value))
-        done_rays += (texels.stop - texels.start) * rays.samples
-        if done_rays >= next_report or index == total - 1:
+        number, index = work[position]
+        passes[number].values[passes[number].items[index]] = value
+        done_rays += rays_of[position]
+        if done_rays >= next_report or position == len(work) - 1:
             next_report = done_rays + step_rays
-            yield (index + 1) / total, ready
-            ready = []
+            yield done_rays / total_rays
         if should_stop is not None and should_stop():
             raise BakeCancelled("bake cancelled")
+    return [p.values for p in passes]
 
 
 def fill_items(tracer, rays: TexelRays, bake_item, values, should_stop=None, step_rays=2_000_000):
-    """run_items writing each item's result into `values` (k, …) at its texels: a
-    generator yielding the fraction done, returning `values`."""
-    for fraction, results in run_items(tracer, rays, bake_item, should_stop, step_rays):
-        for texels, value in results:
-            values[texels] = value
-        yield fraction
-    return values
+    """fill_passes for a single pass: a generator yielding the fraction done, returning
+    `values` (k, …) with each item's result at its texels."""
+    return (yield from fill_passes(tracer, [TexelPass(rays, bake_item, values)], should_stop, step_rays))[0]

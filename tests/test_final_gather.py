@@ -61,8 +61,9 @@ def test_near_hits_are_evaluated_not_looked_up():
     # Without the near-hit rule the box's faces, which look at the floor right beside
     # them, read the floor's lightmap smeared across the box's shadow line; with it they
     # agree with the path tracer.  The price is noise where the rule applies: the floor's
-    # own near hits (the box's base) take one light sample each instead of a texel mean
-    # (measured relative RMSE, floor: 0.050 with the rule, 0.042 without).
+    # own near hits (the box's base) take one light sample each instead of a texel mean.
+    # Measured relative RMSE at NEAR_HIT_TEXELS 2 (4): box 0.016 (0.014) with the rule,
+    # 0.120 without; floor 0.045 (0.047) with it, 0.044 without.
     geometry, lights = box_on_floor()
     reference, _ = bake_pixels(geometry, lights, lighting="indirect", method="path", resolution=24, samples=2048,
                                bounces=1)
@@ -121,13 +122,45 @@ def test_closed_emissive_box_over_every_texel(method):
         assert values.std() / expected < 0.03, (bounces, values.std() / expected)
 
 
+def test_the_compiled_lookup_reads_what_the_prepared_lookup_reads():
+    # The gather checks and reads most hits in one compiled pass (add_looked_up); the cache
+    # keeps prepared hits (HitLight.prepare) and reads them at every level.  Both must pick the same hits (near ones, back
+    # faces and other objects' are left to be evaluated) and read the same values.
+    from gibake.core.tracer import Tracer
+
+    geometry, lights = box_on_floor()
+    lookup = gather.LightmapLookup(geometry, [0, 1], [inst.corner_uvs for inst in geometry.instances], [16, 8])
+    rng = np.random.default_rng(5)
+    m = 4000
+    # From high above (far hits on the floor and the box's top) and from just above the
+    # floor in every direction (near hits on the box's sides, back faces from inside it).
+    origins = np.where(rng.random((m, 1)) < 0.5, [0.0, 0.0, 3.0], [0.0, 0.0, 0.05]) + \
+        rng.uniform(-1.5, 1.5, (m, 3)) * [1.0, 1.0, 0.0]
+    directions = rng.normal(size=(m, 3))
+    directions[origins[:, 2] > 1.0, 2] = -np.abs(directions[origins[:, 2] > 1.0, 2])
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    with Tracer(geometry.vertices, geometry.triangles, threads=1) as tracer:
+        hit_light = gather.HitLight(tracer, geometry, lookup, lights.lights, lights.world)
+        hit_light.add_level([rng.random((16, 16, 3)).astype(np.float32), rng.random((8, 8, 3)).astype(np.float32)])
+        triangle, distance, u, v = tracer.intersect(origins.astype(np.float32), directions.astype(np.float32))
+        hit = triangle >= 0
+        triangle, distance, u, v, d = triangle[hit], distance[hit], u[hit], v[hit], directions[hit].astype(np.float32)
+        prepared = hit_light.prepare(triangle, u, v, d, distance, 0, rng)
+        expected = hit_light.outgoing_prepared(prepared, 0)
+        out = np.zeros((len(triangle), 3))
+        looked = hit_light.add_looked_up(triangle, u, v, distance, d, 0, np.arange(len(triangle)), out)
+    np.testing.assert_array_equal(np.flatnonzero(looked), prepared.looked_up)
+    assert 0.2 * len(looked) < looked.sum() < 0.95 * len(looked)  # both kinds are exercised
+    np.testing.assert_allclose(out[looked], expected[looked], rtol=1e-5, atol=1e-7)
+    assert not out[~looked].any()
+
+
 def test_the_lookup_blends_texel_centres_bilinearly():
     image = np.zeros((2, 2, 3), np.float32)
     image[0, 1] = 1.0  # row 0 = v near 0, column 1 = u near 1
-    uv = np.array([[0.75, 0.25], [0.5, 0.25], [0.25, 0.75], [0.0, 0.0], [1.0, 1.0]])
-    taps, weights = gather.bilinear_taps(uv, 2, 2)
-    values = (image.reshape(-1, 3)[taps] * weights[..., None]).sum(axis=1)[:, 0]
-    np.testing.assert_allclose(values, [1.0, 0.5, 0.0, 0.0, 0.0], atol=1e-6)
+    uv = np.array([[0.75, 0.25], [0.5, 0.25], [0.25, 0.75], [0.0, 0.0], [1.0, 1.0], [0.625, 0.375]])
+    values = gather.bilinear_lookup(image, uv)[:, 0]
+    np.testing.assert_allclose(values, [1.0, 0.5, 0.0, 0.0, 0.0, 0.5625], atol=1e-6)
 
 
 def test_zero_uv_area_triangles_are_never_looked_up():
