@@ -26,6 +26,7 @@ import math
 from dataclasses import dataclass, field
 
 import numpy as np
+from numba import njit
 
 from .vectors import dot
 
@@ -262,15 +263,29 @@ def sample_sphere_cone(to_centre, distance, radius, u1, u2):
 
 def sample_cone_about(axis, cos_max, u1, u2):
     """Directions uniform in the cone of half-angle acos(cos_max) about one unit `axis`
-    (3,): (m, 3) float64.  The sun's disk: its frame is built once, not per sample."""
+    (3,): (m, 3) float64 from uniform u1, u2 (m,).  The sun's disk: its frame is built
+    once, not per sample."""
     from .sampling import orthonormal_basis
 
     axis = np.asarray(axis, dtype=np.float64)
     t, b = (x[0].astype(np.float64) for x in orthonormal_basis(axis[None].astype(np.float32)))
-    cos_t = 1.0 - u1 * (1.0 - cos_max)
-    sin_t = np.sqrt(np.maximum(0.0, 1.0 - cos_t * cos_t))
-    phi = (2.0 * math.pi) * u2
-    return (sin_t * np.cos(phi))[:, None] * t + (sin_t * np.sin(phi))[:, None] * b + cos_t[:, None] * axis
+    out = np.empty((len(u1), 3))
+    _cone_directions(np.ascontiguousarray(u1, np.float64), np.ascontiguousarray(u2, np.float64), float(cos_max),
+                     t, b, axis, out)
+    return out
+
+
+@njit(nogil=True, cache=True)
+def _cone_directions(u1, u2, cos_max, t, b, axis, out):
+    """sample_cone_about's arithmetic per sample: NumPy's (m, 3) temporaries cost it 17 ns
+    a sample, a sixth of a courtyard bake's direct light at 16 samples."""
+    for i in range(u1.shape[0]):
+        cos_t = 1.0 - u1[i] * (1.0 - cos_max)
+        sin_t = math.sqrt(max(0.0, 1.0 - cos_t * cos_t))
+        phi = 2.0 * math.pi * u2[i]
+        x, y = sin_t * math.cos(phi), sin_t * math.sin(phi)
+        for k in range(3):
+            out[i, k] = x * t[k] + y * b[k] + cos_t * axis[k]
 
 
 def sample_area_light(light: AreaLight, u1, u2):

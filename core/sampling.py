@@ -6,6 +6,7 @@ orthonormal basis built from the normal (Duff et al. 2017, branchless and contin
 for sampling).
 """
 
+import functools
 import math
 
 import numpy as np
@@ -145,6 +146,25 @@ def _nested_uniform_scramble(x, seed):
         return _reverse_bits(x)
 
 
+@functools.lru_cache(maxsize=16)
+def _sobol_2d_bits(count: int):
+    """The unscrambled 32-bit integers of the first `count` 2-D Sobol points: (first,
+    second) (count,) uint32, read-only.  Built once per count: every pass of a bake draws
+    its direction sets from the same counts, and the 32-step loop costs more than the
+    scrambling at 16 rays per texel."""
+    index = np.arange(count, dtype=np.uint32)
+    first = _reverse_bits(index)  # van der Corput
+    second = np.zeros(count, dtype=np.uint32)
+    direction = np.uint32(1 << 31)
+    for bit in range(32):
+        mask = (index >> np.uint32(bit)) & np.uint32(1)
+        second ^= np.where(mask == 1, direction, np.uint32(0))
+        direction = direction ^ (direction >> np.uint32(1))
+    first.flags.writeable = False
+    second.flags.writeable = False
+    return first, second
+
+
 def owen_scrambled_sobol_2d(count: int, seeds):
     """The first `count` points of the 2-D Sobol sequence, Owen-scrambled once per seed.
 
@@ -154,14 +174,7 @@ def owen_scrambled_sobol_2d(count: int, seeds):
     jittered grid on visibility edges; Owen scrambling keeps that and makes each set an
     unbiased random sample.
     """
-    index = np.arange(count, dtype=np.uint32)
-    first = _reverse_bits(index)  # van der Corput
-    second = np.zeros(count, dtype=np.uint32)
-    direction = np.uint32(1 << 31)
-    for bit in range(32):
-        mask = (index >> np.uint32(bit)) & np.uint32(1)
-        second ^= np.where(mask == 1, direction, np.uint32(0))
-        direction = direction ^ (direction >> np.uint32(1))
+    first, second = _sobol_2d_bits(int(count))
     seeds = np.asarray(seeds, dtype=np.uint64)
     out = np.empty((len(seeds), count, 2), dtype=np.float32)
     for dim, bits in enumerate((first, second)):

@@ -31,10 +31,12 @@ RAYS_PER_WORK_ITEM = 262_144
 MIN_WORK_ITEMS = 4
 MIN_TEXELS_PER_ITEM = 16
 # ... but never fewer rays than this per item: each item costs ~1 ms of NumPy calls that
-# hold the GIL, so at 4–16 rays per texel many small items were slower than few (64²,
-# 16 samples, 3 bounces: Cornell 0.23 → 0.16 s, courtyard 0.38 → 0.28 s; 8 k or 32 k
-# rays: 0.19 / 0.35 s and 0.19 / 0.30 s; unchanged at 256 samples).
-MIN_RAYS_PER_ITEM = 16_384
+# hold the GIL, and more where near hits are evaluated on the spot (small arrays, many
+# calls).  Since every object's items run as one stream (fill_passes), few large items no
+# longer leave a core idle.  64², 3 bounces, 16 samples, Cornell / courtyard: 8 k rays
+# 0.136 / 0.255 s, 16 k 0.123 / 0.216 s, 32 k 0.118 / 0.196 s, 64 k 0.118 / 0.186 s,
+# 128 k 0.122 / 0.190 s (and slower at 64 samples: 0.367 / 0.544 s against 0.315 / 0.477).
+MIN_RAYS_PER_ITEM = 65_536
 
 
 def work_item_rng(seed: int, stream: int, item: int):
@@ -193,14 +195,18 @@ def fill_passes(tracer, passes, should_stop=None, step_rays=2_000_000):
     the list of the passes' values.  A sliding window of 2 items per thread keeps every
     thread busy with no barrier, not even between passes: at 4–16 rays per texel an object
     is one or two items, and a pass per object left one core idle at every object's end
-    (Cornell 64², 16 samples: two threads were no faster than one).  Results come in item
-    order and each item has its own random stream, so the output does not depend on timing
-    or thread count.
+    (Cornell 64², 16 samples: two threads were no faster than one).  Each item has its own
+    random stream and writes only its own texels, so the output does not depend on the
+    order items run in, on timing or on the thread count.
     """
     from .errors import BakeCancelled
 
     work = [(number, index) for number, p in enumerate(passes) for index in range(len(p.items))]
     rays_of = [(item.stop - item.start) * p.rays.samples for p in passes for item in p.items]
+    # Largest items first, so that a small one, not a large one, ends the pass on one core
+    # (objects of very different sizes are one item each at low sample counts).
+    order = sorted(range(len(work)), key=lambda k: -rays_of[k])
+    work, rays_of = [work[k] for k in order], [rays_of[k] for k in order]
     total_rays = max(1, sum(rays_of))
 
     def guarded(position):

@@ -122,6 +122,25 @@ def test_closed_emissive_box_over_every_texel(method):
         assert values.std() / expected < 0.03, (bounces, values.std() / expected)
 
 
+def test_same_image_for_one_or_two_threads():
+    # Every object's work items run as one stream per pass, two threads taking them as
+    # they come; each item has its own random stream and results are written in item
+    # order, so the thread count must not show.  At 64² and 64 samples the floor is four
+    # items and the box two, so items of both objects are in flight together.
+    from gibake.core.texel_rays import texels_per_work_item
+
+    geometry, lights = box_on_floor()
+    one, r1 = bake_pixels(geometry, lights, lighting="full", method="brute", resolution=64, samples=64, bounces=2,
+                          threads=1)
+    two, r2 = bake_pixels(geometry, lights, lighting="full", method="brute", resolution=64, samples=64, bounces=2,
+                          threads=2)
+    floor_texels = int((one[0][..., 3] == 1).sum())
+    assert floor_texels / texels_per_work_item(64, floor_texels) > 3
+    assert r1.rays == r2.rays
+    for a, b in zip(one, two):
+        np.testing.assert_array_equal(a, b)
+
+
 def test_the_compiled_lookup_reads_what_the_prepared_lookup_reads():
     # The gather checks and reads most hits in one compiled pass (add_looked_up); the cache
     # keeps prepared hits (HitLight.prepare) and reads them at every level.  Both must pick the same hits (near ones, back
