@@ -90,75 +90,80 @@ def _texel_world_size(geometry, start, stop, triangle_uvs, resolution):
 
 
 @njit(nogil=True, cache=True)
-def _add_bilinear(out, r, rho, image, base, res, uv_x, uv_y):
-    """out[r] += rho · the bilinear sample at (uv_x, uv_y) of the res × res image starting
-    at row `base` of image (·, 3) float32: texel centres at (i + ½)/res, clamped at the
-    borders (the lightmap is dilated past its charts, core.dilate).  rho: (3,) albedo."""
-    x = min(max(uv_x * res - 0.5, 0.0), res - 1.0)
-    y = min(max(uv_y * res - 0.5, 0.0), res - 1.0)
-    x0, y0 = min(int(x), res - 1), min(int(y), res - 1)
-    x1, y1 = min(x0 + 1, res - 1), min(y0 + 1, res - 1)
-    fx, fy = x - x0, y - y0
-    t00, t01 = base + y0 * res + x0, base + y0 * res + x1
-    t10, t11 = base + y1 * res + x0, base + y1 * res + x1
-    w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
-    for k in range(3):
-        out[r, k] += rho[k] * (w00 * image[t00, k] + w01 * image[t01, k] + w10 * image[t10, k] + w11 * image[t11, k])
+def _lookup_hits(triangle, u, v, distance, directions, rows, triangle_target, triangle_uvs, texel_size,
+                 geometric_normals, resolutions, image_offsets, near_texels, image, albedo, hit_albedo, check, add,
+                 out):
+    """Which hits are read from lightmaps, and what they read, in one pass without the GIL.
 
+    triangle (m,) int32 (−1: a miss, skipped), Embree u, v (m,) float32, distance (m,)
+    float32, arriving directions (m, 3) float32: the hits; triangle_target, triangle_uvs,
+    texel_size: LightmapLookup's; geometric_normals (T, 3) float32; resolutions,
+    image_offsets (targets,) int64; image (Σ res², 3) float32 (HitLight.levels).
+    check: test each hit as HitLight._is_looked_up says (else every hit counts: prepared
+    ones, already tested; distance and directions are then not read).
+    add: out[rows[i]] += ρ · the bilinear lookup of `image` at each looked-up hit (texel
+    centres at (i + ½)/res, clamped at the borders: lightmaps are dilated past their
+    charts), ρ = albedo (T, 3) per triangle, or hit_albedo (m, 3) per hit where it is given
+    (textured scenes; else (0, 3)); rows (m,) int64, out (·, 3) float64.
+    Returns (m,) bool: looked up.
 
-@njit(nogil=True, cache=True)
-def bilinear_lookup(image, uv):
-    """(m, 3) float64 bilinear samples of one (res, res, 3) float32 image at (m, 2) UVs, as
-    the gather reads lightmaps (_add_bilinear)."""
-    res = image.shape[0]
-    flat = image.reshape(-1, 3)
-    out = np.zeros((uv.shape[0], 3))
-    one = np.ones(3)
-    for i in range(uv.shape[0]):
-        _add_bilinear(out, i, one, flat, 0, res, uv[i, 0], uv[i, 1])
-    return out
-
-
-@njit(nogil=True, cache=True)
-def _is_looked_up_at(t, distance, direction, triangle_target, texel_size, geometric_normals, near_texels):
-    """Whether a hit on triangle t is read from a lightmap (HitLight._is_looked_up)."""
-    if triangle_target[t] < 0 or distance < near_texels * texel_size[t]:
-        return False
-    n = geometric_normals[t]
-    return n[0] * direction[0] + n[1] * direction[1] + n[2] * direction[2] < 0.0
-
-
-@njit(nogil=True, cache=True)
-def _looked_up_mask(triangle, distance, directions, triangle_target, texel_size, geometric_normals, near_texels):
-    """(m,) bool _is_looked_up_at per hit: triangle (m,) int32, distance (m,) float32,
-    directions (m, 3) float32."""
-    looked = np.zeros(triangle.shape[0], np.bool_)
-    for i in range(triangle.shape[0]):
-        looked[i] = _is_looked_up_at(triangle[i], distance[i], directions[i], triangle_target, texel_size,
-                                     geometric_normals, near_texels)
+    One kernel, written out without helper functions: in Numba every array view a call
+    takes (directions[i], albedo[t]) costs reference counting, which made a helper-calling
+    version 13–20× slower (2.3–3.5 ms against 0.17 ms for 65 k hits).
+    """
+    m = triangle.shape[0]
+    per_hit = hit_albedo.shape[0] == m
+    looked = np.zeros(m, np.bool_)
+    for i in range(m):
+        t = triangle[i]
+        if t < 0:
+            continue
+        number = triangle_target[t]
+        if check:
+            if number < 0 or distance[i] < near_texels * texel_size[t]:
+                continue
+            # Back faces are the far side of a wall: their light is not the lightmap's.
+            if (geometric_normals[t, 0] * directions[i, 0] + geometric_normals[t, 1] * directions[i, 1]
+                    + geometric_normals[t, 2] * directions[i, 2]) >= 0.0:
+                continue
+        looked[i] = True
+        if not add:
+            continue
+        a, b = np.float64(u[i]), np.float64(v[i])
+        w = 1.0 - a - b
+        uv_x = w * triangle_uvs[t, 0, 0] + a * triangle_uvs[t, 1, 0] + b * triangle_uvs[t, 2, 0]
+        uv_y = w * triangle_uvs[t, 0, 1] + a * triangle_uvs[t, 1, 1] + b * triangle_uvs[t, 2, 1]
+        res = resolutions[number]
+        x = min(max(uv_x * res - 0.5, 0.0), res - 1.0)
+        y = min(max(uv_y * res - 0.5, 0.0), res - 1.0)
+        x0, y0 = min(int(x), res - 1), min(int(y), res - 1)
+        x1, y1 = min(x0 + 1, res - 1), min(y0 + 1, res - 1)
+        fx, fy = x - x0, y - y0
+        base = image_offsets[number]
+        t00, t01 = base + y0 * res + x0, base + y0 * res + x1
+        t10, t11 = base + y1 * res + x0, base + y1 * res + x1
+        w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
+        r = rows[i]
+        for k in range(3):
+            rho = hit_albedo[i, k] if per_hit else albedo[t, k]
+            out[r, k] += rho * (w00 * image[t00, k] + w01 * image[t01, k] + w10 * image[t10, k]
+                                + w11 * image[t11, k])
     return looked
 
 
-@njit(nogil=True, cache=True)
-def _add_looked_up(triangle, u, v, rows, triangle_target, triangle_uvs, resolutions, image_offsets, image, albedo,
-                   hit_albedo, out):
-    """out[rows[i]] += ρ · the lightmap `image` (Σ res², 3) float32 at each hit (triangle
-    (a,) int32 on a target, Embree u, v (a,) float32), without the GIL.
-
-    triangle_uvs (T, 3, 2), triangle_target (T,): LightmapLookup's; resolutions,
-    image_offsets (targets,) int64; ρ: albedo (T, 3) float32 per triangle, or hit_albedo
-    (a, 3) per hit where it is given (textured scenes; else (0, 3)); out (·, 3) float64.
-    """
-    per_hit = hit_albedo.shape[0] == triangle.shape[0]
-    for i in range(triangle.shape[0]):
-        t = triangle[i]
-        number = triangle_target[t]
-        a, b = np.float64(u[i]), np.float64(v[i])
-        c = triangle_uvs[t]
-        uv_x = np.float64(c[0, 0]) * (1.0 - a - b) + np.float64(c[1, 0]) * a + np.float64(c[2, 0]) * b
-        uv_y = np.float64(c[0, 1]) * (1.0 - a - b) + np.float64(c[1, 1]) * a + np.float64(c[2, 1]) * b
-        _add_bilinear(out, rows[i], hit_albedo[i] if per_hit else albedo[t], image, image_offsets[number],
-                      resolutions[number], uv_x, uv_y)
+def bilinear_lookup(image, uv):
+    """(m, 3) float64 bilinear samples of one (res, res, 3) float32 image at (m, 2) UVs, as
+    the gather reads lightmaps (_lookup_hits, through one triangle whose barycentric u, v
+    are the UV)."""
+    m, res = len(uv), image.shape[0]
+    out = np.zeros((m, 3))
+    triangle_uvs = np.array([[[0.0, 0.0], [1.0, 0.0], [0.0, 1.0]]], np.float32)
+    _lookup_hits(np.zeros(m, np.int32), np.asarray(uv[:, 0], np.float32), np.asarray(uv[:, 1], np.float32),
+                 np.zeros(m, np.float32), np.zeros((m, 3), np.float32), np.arange(m), np.zeros(1, np.int32),
+                 triangle_uvs, np.zeros(1, np.float32), np.zeros((1, 3), np.float32), np.array([res]),
+                 np.array([0, res * res]), 0.0, np.ascontiguousarray(image.reshape(-1, 3), np.float32),
+                 np.ones((1, 3), np.float32), np.zeros((0, 3), np.float32), False, True, out)
+    return out
 
 
 def lookup_image(texels, values, resolution: int):
@@ -234,12 +239,27 @@ class HitLight:
         intersecting parts of one object), where the light is the back side's own."""
         if distance is None:
             distance = np.full(len(triangle), np.inf, np.float32)
-        return _looked_up_mask(np.ascontiguousarray(triangle, np.int32), np.ascontiguousarray(distance, np.float32),
-                               np.ascontiguousarray(directions, np.float32), self.lookup.triangle_target,
-                               self.lookup.texel_size, self.geometry.geometric_normals, NEAR_HIT_TEXELS)
+        return self._lookup(triangle, None, None, distance, directions, None, None, None, check=True)
+
+    def _lookup(self, triangle, u, v, distance, directions, rows, level, hit_albedo, check, out=None):
+        """_lookup_hits over these hits; arguments it does not read may be None (u, v, rows,
+        level and out without `out`: the check alone; distance, directions without check)."""
+        def given(x, dtype, columns=0):
+            shape = (0, columns) if columns else (0,)
+            return np.zeros(shape, dtype) if x is None else np.ascontiguousarray(x, dtype)
+
+        add = out is not None
+        lookup = self.lookup
+        return _lookup_hits(
+            given(triangle, np.int32), given(u, np.float32), given(v, np.float32), given(distance, np.float32),
+            given(directions, np.float32, 3), given(rows, np.int64), lookup.triangle_target, lookup.triangle_uvs,
+            lookup.texel_size, self.geometry.geometric_normals, self.resolutions, self.image_offsets,
+            NEAR_HIT_TEXELS, self.levels[level] if add else np.zeros((0, 3), np.float32),
+            self.geometry.triangle_albedo, given(hit_albedo, np.float32, 3), check, add,
+            out if add else np.zeros((0, 3)))
 
     def _hit_albedo(self, triangle, u, v):
-        """(m, 3) float32 albedo at hits where it is textured, else (0, 3) (_add_looked_up
+        """(m, 3) float32 albedo at hits where it is textured, else (0, 3) (_lookup_hits
         then reads it per triangle)."""
         if not self.textured:
             return np.zeros((0, 3), np.float32)
@@ -247,20 +267,15 @@ class HitLight:
 
     def add_looked_up(self, triangle, u, v, distance, directions, level: int, rows, out):
         """out[rows[i]] += ρ · B_level at the hits that are read from lightmaps, checked and
-        read in one compiled pass (arguments as outgoing; rows (m,) int into out (·, 3)
-        float64); returns which those were: (m,) bool.  The others are left to the caller."""
-        looked = self._is_looked_up(triangle, distance, directions)
-        picked = np.flatnonzero(looked)
-        self._add_level(triangle[picked], u[picked], v[picked], rows[picked], level,
-                        self._hit_albedo(triangle[picked], u[picked], v[picked]), out)
-        return looked
-
-    def _add_level(self, triangle, u, v, rows, level, hit_albedo, out):
-        lookup = self.lookup
-        _add_looked_up(np.ascontiguousarray(triangle, np.int32), np.ascontiguousarray(u, np.float32),
-                       np.ascontiguousarray(v, np.float32), np.ascontiguousarray(rows, np.int64),
-                       lookup.triangle_target, lookup.triangle_uvs, self.resolutions, self.image_offsets,
-                       self.levels[level], self.geometry.triangle_albedo, hit_albedo, out)
+        read in one compiled pass (arguments as outgoing, but triangle −1 where a ray
+        missed; rows (m,) int into out (·, 3) float64); returns which those were: (m,)
+        bool.  The other hits are left to the caller."""
+        hit_albedo = np.zeros((0, 3), np.float32)
+        if self.textured:
+            hit = np.flatnonzero(triangle >= 0)
+            hit_albedo = np.zeros((len(triangle), 3), np.float32)
+            hit_albedo[hit] = self._hit_albedo(triangle[hit], u[hit], v[hit])
+        return self._lookup(triangle, u, v, distance, directions, rows, level, hit_albedo, check=True, out=out)
 
     def prepare(self, triangle, u, v, directions, distance, depth: int, rng):
         """PreparedHits for hits (triangle (m,) ≥ 0, u, v, distance (m,), directions (m, 3))
@@ -320,7 +335,8 @@ class HitLight:
                 light[hits.onward_rows] += self.outgoing_prepared(hits.onward, level - 1)
             values[hits.evaluated] = light * hits.albedo
         if len(hits.looked_up):
-            self._add_level(hits.triangle, hits.u, hits.v, hits.looked_up, level, hits.looked_albedo, values)
+            self._lookup(hits.triangle, hits.u, hits.v, None, None, hits.looked_up, level, hits.looked_albedo,
+                         check=False, out=values)
         return values
 
     def outgoing(self, triangle, u, v, directions, level: int, rng, distance=None):
@@ -364,22 +380,18 @@ def final_gather_pass(hit_light: HitLight, surface, level: int, samples: int, se
         n = texels.stop - texels.start
         total = np.zeros((n * samples, 3))
         alive = np.flatnonzero(lengths > 0.0)  # rays below the surface or from contact carry nothing
-        triangle, distance, u, v = tracer.intersect(origins[alive], directions[alive], UNBOUNDED, parallel=False)
+        origins, directions = origins[alive], directions[alive]
+        triangle, distance, u, v = tracer.intersect(origins, directions, UNBOUNDED, parallel=False)
         if with_sky:
-            cosine_pdf = np.einsum("mk,mk->m", directions[alive], item[5][alive]) / math.pi
-            total[alive] = hemisphere.incoming_radiance(origins[alive], directions[alive], cosine_pdf, triangle,
-                                                        distance, u, v)
-        hit = np.flatnonzero(triangle >= 0)
-        rows = alive[hit]
+            cosine_pdf = np.einsum("mk,mk->m", directions, item[5][alive]) / math.pi
+            total[alive] = hemisphere.incoming_radiance(origins, directions, cosine_pdf, triangle, distance, u, v)
         # Most hits are read from the lightmaps in one compiled pass; the rest (near hits,
         # other objects, back faces) are evaluated on the spot.
-        looked = hit_light.add_looked_up(triangle[hit], u[hit], v[hit], distance[hit], directions[rows], level,
-                                         rows, total)
-        evaluated = np.flatnonzero(~looked)
+        looked = hit_light.add_looked_up(triangle, u, v, distance, directions, level, alive, total)
+        evaluated = np.flatnonzero(~looked & (triangle >= 0))
         if len(evaluated):
-            pick = hit[evaluated]
-            total[rows[evaluated]] += hit_light.outgoing(triangle[pick], u[pick], v[pick], directions[rows[evaluated]],
-                                                         level, rng, distance[pick])
+            total[alive[evaluated]] += hit_light.outgoing(triangle[evaluated], u[evaluated], v[evaluated],
+                                                          directions[evaluated], level, rng, distance[evaluated])
         return total.reshape(n, samples, 3).mean(axis=1).astype(np.float32)
 
     return TexelPass(rays, bake_item, values)

@@ -18,11 +18,10 @@ lets a one-texel-wide chart bake at all (conservative rasterization).
 from dataclasses import dataclass
 
 import numpy as np
+from numba import njit
 
 from .shadow_terminator import DEFAULT_GEOMETRY_OFFSET
 
-# Candidate texels processed per chunk of triangles, to bound temporary memory.
-CHUNK_CANDIDATES = 4_000_000
 # Barycentric pull toward the centroid for touched (not centre-covered) texels.
 EDGE_PULL = 1e-4
 # Width of a texel's footprint, in texels.  Blender's bake sets up its sub-pixel
@@ -77,39 +76,6 @@ class TexelSet:
 CYCLES_PIXEL_BIAS = np.array([0.001, 0.002])
 
 
-def _covers(a, b, c, double_area, points):
-    """(n,) bool: points (n, 2) inside triangles a, b, c (n, 2) of signed double_area (n,)."""
-    w0 = ((b[:, 0] - points[:, 0]) * (c[:, 1] - points[:, 1]) - (b[:, 1] - points[:, 1]) * (c[:, 0] - points[:, 0]))
-    w1 = ((c[:, 0] - points[:, 0]) * (a[:, 1] - points[:, 1]) - (c[:, 1] - points[:, 1]) * (a[:, 0] - points[:, 0]))
-    w0, w1 = w0 / double_area, w1 / double_area
-    return (w0 >= 0.0) & (w1 >= 0.0) & (1.0 - w0 - w1 >= 0.0)
-
-
-def _closest_on_boundary(a, b, c, p):
-    """Closest point to p on the boundary of triangles (a, b, c), all (n, 2) float64.
-
-    Returns barycentrics (n, 3) float64 of that point and its offset from p (n, 2).
-    """
-    best_bary = np.zeros((len(p), 3))
-    best_dist = np.full(len(p), np.inf)
-    best_delta = np.zeros((len(p), 2))
-    for start, end, i0, i1 in ((a, b, 0, 1), (b, c, 1, 2), (c, a, 2, 0)):
-        edge = end - start
-        length_sq = np.maximum(np.einsum("ij,ij->i", edge, edge), 1e-300)
-        t = np.clip(np.einsum("ij,ij->i", p - start, edge) / length_sq, 0.0, 1.0)
-        q = start + t[:, None] * edge
-        delta = q - p
-        dist = np.einsum("ij,ij->i", delta, delta)
-        better = dist < best_dist
-        bary = np.zeros((len(p), 3))
-        bary[:, i0] = 1.0 - t
-        bary[:, i1] = t
-        best_bary[better] = bary[better]
-        best_dist[better] = dist[better]
-        best_delta[better] = delta[better]
-    return best_bary, best_delta
-
-
 def rasterize_texels(corner_uvs, width: int, height: int) -> TexelSet:
     """Find the texels a set of UV triangles bakes, and their sample points.
 
@@ -135,68 +101,13 @@ def rasterize_texels(corner_uvs, width: int, height: int) -> TexelSet:
     # Triangles entirely outside [0, 1]² contribute nothing.
     inside_image = np.all(pix.max(axis=1) >= 0.0, axis=1) & np.all(pix.min(axis=1) <= scale, axis=1)
     usable = usable[inside_image[usable]]
-    nx = hi[:, 0] - lo[:, 0] + 1
-    ny = hi[:, 1] - lo[:, 1] + 1
-    counts = nx * ny
-
-    found_texel, found_tri, found_bary, found_rank, found_key = [], [], [], [], []
-    start = 0
-    while start < len(usable):
-        stop = start
-        total = 0
-        while stop < len(usable) and (total == 0 or total + counts[usable[stop]] <= CHUNK_CANDIDATES):
-            total += counts[usable[stop]]
-            stop += 1
-        tris = usable[start:stop]
-        start = stop
-
-        rep = np.repeat(tris, counts[tris])
-        first = np.repeat(np.cumsum(counts[tris]) - counts[tris], counts[tris])
-        offset = np.arange(len(rep)) - first
-        col = lo[rep, 0] + offset % nx[rep]
-        row = lo[rep, 1] + offset // nx[rep]
-        centre = np.stack([col + 0.5, row + 0.5], axis=1)
-        a, b, c = a_all[rep], b_all[rep], c_all[rep]
-        area = double_area[rep]
-        w0 = ((b[:, 0] - centre[:, 0]) * (c[:, 1] - centre[:, 1]) - (b[:, 1] - centre[:, 1]) * (c[:, 0] - centre[:, 0])) / area
-        w1 = ((c[:, 0] - centre[:, 0]) * (a[:, 1] - centre[:, 1]) - (c[:, 1] - centre[:, 1]) * (a[:, 0] - centre[:, 0])) / area
-        w2 = 1.0 - w0 - w1
-        bary = np.stack([w0, w1, w2], axis=1)
-        covered = np.all(bary >= -1e-9, axis=1)
-        # Which triangle owns a texel whose centre two of them cover (the centre on their
-        # shared edge, e.g. a quad's diagonal): Blender's bake rasterizer shifts the UVs by
-        # CYCLES_PIXEL_BIAS before scan conversion, so it tests a point a hair off the
-        # centre, which only one of them contains; where triangles truly overlap the last
-        # one scanned wins.  Footprints are folded into the owner, so the owner matters
-        # where light changes across the texel (a shadow edge crossing the diagonal).
-        owner = _covers(a, b, c, area, centre + CYCLES_PIXEL_BIAS)
-
-        rest = np.flatnonzero(~covered)
-        edge_bary, delta = _closest_on_boundary(a[rest], b[rest], c[rest], centre[rest])
-        touched = np.all(np.abs(delta) <= 0.5 + 1e-9, axis=1)
-        rest = rest[touched]
-        edge_bary = (1.0 - EDGE_PULL) * edge_bary[touched] + EDGE_PULL / 3.0
-        distance = np.einsum("ij,ij->i", delta[touched], delta[touched])
-
-        keep = np.concatenate([np.flatnonzero(covered), rest])
-        found_texel.append(row[keep] * width + col[keep])
-        found_tri.append(rep[keep])
-        found_bary.append(np.concatenate([np.clip(bary[covered], 0.0, 1.0), edge_bary]))
-        # Rank 0 (Blender's rasterizer would bake it: the last triangle wins) beats rank 1
-        # (centre covered on an edge) beats rank 2 (touched: the nearest wins).
-        own = owner[covered]
-        found_rank.append(np.concatenate([np.where(own, 0, 1).astype(np.int8), np.full(len(rest), 2, np.int8)]))
-        found_key.append(np.concatenate([np.where(own, -rep[covered], rep[covered]).astype(np.float64), distance]))
-
-    if not found_texel:
+    texel, tri, bary, rank, key = _texel_candidates(
+        np.ascontiguousarray(pix), double_area, usable.astype(np.int64), lo, hi, int(width),
+        float(CYCLES_PIXEL_BIAS[0]), float(CYCLES_PIXEL_BIAS[1]), EDGE_PULL)
+    if not len(texel):
         empty = np.zeros(0, np.int64)
         return TexelSet(width, height, empty, empty.astype(np.int32), np.zeros((0, 3)), empty.astype(bool),
                         np.zeros((0, 3)), np.zeros((0, 3)), empty.astype(bool))
-    texel = np.concatenate(found_texel)
-    tri = np.concatenate(found_tri)
-    bary = np.concatenate(found_bary)
-    rank = np.concatenate(found_rank)
-    key = np.concatenate(found_key)
     order = np.lexsort((tri, key, rank, texel))
     texel, tri, bary, rank = texel[order], tri[order], bary[order], rank[order]
     unique_texel, first = np.unique(texel, return_index=True)
@@ -311,3 +222,94 @@ def texel_surface(texels: TexelSet, geometry, triangle_offset: int) -> TexelSurf
         terminator_offset=float(geometry.instances[geometry.triangle_instance[triangle_offset]].terminator_offset)
         if len(scene_tri) else DEFAULT_GEOMETRY_OFFSET,
     )
+
+
+@njit(cache=True)
+def _texel_candidates(pix, double_area, usable, lo, hi, width, bias_x, bias_y, edge_pull):
+    """Every (texel, triangle) pair that bakes: centre covered, or touched (within half a
+    texel of the triangle).  pix: (t, 3, 2) float64 UV corners in texels; usable (u,)
+    triangles; lo, hi (t, 2) int64 their texel bounding boxes.
+
+    Returns texel (n,) int64, triangle (n,) int64, barycentrics (n, 3) float64, rank (n,)
+    int8 and key (n,) float64, which decide between triangles sharing a texel
+    (rasterize_texels): rank 0 — Blender's rasterizer would bake it (the centre moved by
+    CYCLES_PIXEL_BIAS is inside; the last triangle scanned wins, key −triangle); rank 1 —
+    centre covered on an edge (key triangle); rank 2 — touched (key: squared distance from
+    the centre, the nearest wins).  Two passes (count, then fill) so memory follows the
+    texels kept, not the bounding boxes.
+    """
+    out_texel = np.zeros(0, np.int64)
+    out_tri = np.zeros(0, np.int64)
+    out_bary = np.zeros((0, 3))
+    out_rank = np.zeros(0, np.int8)
+    out_key = np.zeros(0)
+    n = 0
+    for fill in range(2):
+        if fill == 1:
+            out_texel = np.empty(n, np.int64)
+            out_tri = np.empty(n, np.int64)
+            out_bary = np.empty((n, 3))
+            out_rank = np.empty(n, np.int8)
+            out_key = np.empty(n)
+            n = 0
+        for j in range(usable.shape[0]):
+            t = usable[j]
+            ax, ay = pix[t, 0, 0], pix[t, 0, 1]
+            bx, by = pix[t, 1, 0], pix[t, 1, 1]
+            cx, cy = pix[t, 2, 0], pix[t, 2, 1]
+            area = double_area[t]
+            for row in range(lo[t, 1], hi[t, 1] + 1):
+                for col in range(lo[t, 0], hi[t, 0] + 1):
+                    px, py = col + 0.5, row + 0.5
+                    w0 = ((bx - px) * (cy - py) - (by - py) * (cx - px)) / area
+                    w1 = ((cx - px) * (ay - py) - (cy - py) * (ax - px)) / area
+                    w2 = 1.0 - w0 - w1
+                    if w0 >= -1e-9 and w1 >= -1e-9 and w2 >= -1e-9:
+                        if fill == 1:
+                            qx, qy = px + bias_x, py + bias_y
+                            v0 = ((bx - qx) * (cy - qy) - (by - qy) * (cx - qx)) / area
+                            v1 = ((cx - qx) * (ay - qy) - (cy - qy) * (ax - qx)) / area
+                            own = v0 >= 0.0 and v1 >= 0.0 and 1.0 - v0 - v1 >= 0.0
+                            out_texel[n] = row * width + col
+                            out_tri[n] = t
+                            out_bary[n, 0] = min(max(w0, 0.0), 1.0)
+                            out_bary[n, 1] = min(max(w1, 0.0), 1.0)
+                            out_bary[n, 2] = min(max(w2, 0.0), 1.0)
+                            out_rank[n] = 0 if own else 1
+                            out_key[n] = -t if own else t
+                        n += 1
+                        continue
+                    # The closest point on the triangle's boundary (edges a→b, b→c, c→a).
+                    best, best_dx, best_dy, e0, e1, e2 = np.inf, 0.0, 0.0, 0.0, 0.0, 0.0
+                    for edge in range(3):
+                        if edge == 0:
+                            sx, sy, ex, ey = ax, ay, bx, by
+                        elif edge == 1:
+                            sx, sy, ex, ey = bx, by, cx, cy
+                        else:
+                            sx, sy, ex, ey = cx, cy, ax, ay
+                        dx, dy = ex - sx, ey - sy
+                        length_sq = max(dx * dx + dy * dy, 1e-300)
+                        s = min(max(((px - sx) * dx + (py - sy) * dy) / length_sq, 0.0), 1.0)
+                        ox, oy = (sx + s * dx) - px, (sy + s * dy) - py
+                        dist = ox * ox + oy * oy
+                        if dist < best:
+                            best, best_dx, best_dy = dist, ox, oy
+                            if edge == 0:
+                                e0, e1, e2 = 1.0 - s, s, 0.0
+                            elif edge == 1:
+                                e0, e1, e2 = 0.0, 1.0 - s, s
+                            else:
+                                e0, e1, e2 = s, 0.0, 1.0 - s
+                    if abs(best_dx) > 0.5 + 1e-9 or abs(best_dy) > 0.5 + 1e-9:
+                        continue
+                    if fill == 1:
+                        out_texel[n] = row * width + col
+                        out_tri[n] = t
+                        out_bary[n, 0] = (1.0 - edge_pull) * e0 + edge_pull / 3.0
+                        out_bary[n, 1] = (1.0 - edge_pull) * e1 + edge_pull / 3.0
+                        out_bary[n, 2] = (1.0 - edge_pull) * e2 + edge_pull / 3.0
+                        out_rank[n] = 2
+                        out_key[n] = best
+                    n += 1
+    return out_texel, out_tri, out_bary, out_rank, out_key

@@ -168,6 +168,9 @@ def test_the_compiled_lookup_reads_what_the_prepared_lookup_reads():
         expected = hit_light.outgoing_prepared(prepared, 0)
         out = np.zeros((len(triangle), 3))
         looked = hit_light.add_looked_up(triangle, u, v, distance, d, 0, np.arange(len(triangle)), out)
+        missed = np.zeros(3)
+        assert not hit_light.add_looked_up(np.full(1, -1, np.int32), np.zeros(1), np.zeros(1), np.ones(1), d[:1], 0,
+                                           np.zeros(1, np.int64), missed[None]).any() and not missed.any()
     np.testing.assert_array_equal(np.flatnonzero(looked), prepared.looked_up)
     assert 0.2 * len(looked) < looked.sum() < 0.95 * len(looked)  # both kinds are exercised
     np.testing.assert_allclose(out[looked], expected[looked], rtol=1e-5, atol=1e-7)
