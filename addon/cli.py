@@ -51,7 +51,8 @@ def build_parser(with_scene: bool) -> argparse.ArgumentParser:
                       help="hemisphere rays per texel; with --method ic, rays per cache record "
                            "(default: 128; ic: 512)")
     bake.add_argument("--direct-samples", type=int, default=0,
-                      help="rays per texel for direct light (default: --samples; ic: 128, or 32 for --lighting indirect)")
+                      help="rays per texel for direct light (default: --samples, a quarter of them (at least 4) "
+                           "for --lighting indirect, which only looks it up; ic: 128, or 32 for --lighting indirect)")
     cache = bake.add_argument_group("irradiance cache (--method ic)")
     cache.add_argument("--kappa", type=float, default=4.0,
                        help="κ of the record weight: larger means smaller records, more of them (default: 4)")

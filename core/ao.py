@@ -11,7 +11,7 @@ surface itself; so does a ray starting on another object's face (core.contact).
 
 import numpy as np
 
-from .texel_rays import TexelRays, fill_items
+from .texel_rays import TexelPass, TexelRays, fill_passes
 
 # Rays per yielded step: about 0.05–0.2 s on two cores, so a UI driving the steps stays
 # responsive and a cancel lands quickly.
@@ -41,10 +41,18 @@ def ao_brute_force_steps(tracer, surface, samples: int, distance: float, seed: i
     contact_probe: core.contact.ContactProbe over the other objects near this one, or None.
     should_stop: callable() → bool, checked between work items (raises BakeCancelled).
     """
+    texel_pass = ao_brute_force_pass(tracer, surface, samples, distance, seed, stream, contact_probe)
+    return (yield from fill_passes(tracer, [texel_pass], should_stop, STEP_RAYS))[0]
+
+
+def ao_brute_force_pass(tracer, surface, samples: int, distance: float, seed: int = 0, stream: int = 0,
+                        contact_probe=None):
+    """AO per texel as a core.texel_rays.TexelPass (arguments as ao_brute_force_steps),
+    whose values become the (k,) float32 AO."""
     count = len(surface.positions)
     ao = np.ones(count, dtype=np.float32)
     if count == 0:
-        return ao
+        return TexelPass(values=ao)
     distance = np.float32(max(float(distance), 0.0))
     rays = TexelRays(surface, samples, seed, stream, contact_probe)
 
@@ -58,4 +66,4 @@ def ao_brute_force_steps(tracer, surface, samples: int, distance: float, seed: i
             blocked = tracer.occluded(origins, directions, lengths, parallel=False)
         return 1.0 - blocked.reshape(n, samples).mean(axis=1, dtype=np.float64)
 
-    return (yield from fill_items(tracer, rays, bake_item, ao, should_stop, STEP_RAYS))
+    return TexelPass(rays, bake_item, ao)

@@ -17,7 +17,7 @@ from dataclasses import asdict, dataclass, field
 import numpy as np
 
 from . import memory
-from .ao import ao_brute_force_steps
+from .ao import STEP_RAYS as AO_STEP_RAYS, ao_brute_force_pass
 from .direct import STEP_RAYS, direct_light_pass, direct_light_steps
 from .gather import HitLight, LightmapLookup, final_gather_pass, lookup_image
 from .indirect import indirect_light_steps
@@ -104,6 +104,11 @@ class BakeSettings:
         if self.method == "ic":
             default = DEFAULT_IC_INDIRECT_ONLY_DIRECT_SAMPLES if self.lighting == "indirect" else DEFAULT_IC_DIRECT_SAMPLES
             return int(self.direct_samples) or default
+        if self.lighting == "indirect":
+            # The direct light then only feeds the first gather's lookups (B_0), where each
+            # texel's value is averaged with many others': as few rays as an intermediate
+            # gather pass.
+            return int(self.direct_samples) or _pass_samples(self.samples, 0, -1)
         return int(self.direct_samples) or int(self.samples)
 
     def cache_settings(self):
@@ -370,6 +375,17 @@ def write_record_image(folder, name, cache):
 def _per_object_values(settings, tracer, geometry, work, scene_lights, timer, should_stop, result_cache):
     """AO, direct light or path-traced light, object after object: list of (k, …) values."""
     total_work = sum(t.texels.count for t in work) or 1
+    if settings.lighting == "ao" and settings.method != "ic":
+        # Every object's items in one stream (core.texel_rays.fill_passes): no core waits
+        # at an object's end.
+        names = ", ".join(t.lightmap.name for t in work) if len(work) <= 3 else f"{len(work)} objects"
+        yield (0.0, f"tracing {names}")
+        with timer.stage("trace"):
+            passes = [ao_brute_force_pass(tracer, target.surface, settings.samples, settings.ao_distance,
+                                          settings.seed, stream=order, contact_probe=target.contact_probe)
+                      for order, target in enumerate(work)]
+        return (yield from _drain(fill_passes(tracer, passes, should_stop, AO_STEP_RAYS), timer,
+                                  lambda f: (f, f"tracing {names}")))
     done_work, all_values = 0, []
     for order, target in enumerate(work):
         message = f"tracing {target.lightmap.name}"
@@ -383,14 +399,8 @@ def _per_object_values(settings, tracer, geometry, work, scene_lights, timer, sh
             all_values.append(np.minimum(values, 1.0))
             done_work += target.texels.count
             continue
-        if settings.lighting == "ao":
-            steps = ao_brute_force_steps(
-                tracer, target.surface, settings.samples, settings.ao_distance, settings.seed,
-                stream=order, contact_probe=target.contact_probe, should_stop=should_stop,
-            )
-        else:
-            steps = _light_steps(settings, tracer, geometry, target.surface, scene_lights, order,
-                                 target.contact_probe, should_stop)
+        steps = _light_steps(settings, tracer, geometry, target.surface, scene_lights, order,
+                             target.contact_probe, should_stop)
         count = target.texels.count
         values = yield from _drain(steps, timer, lambda f: ((done_work + f * count) / total_work, message))
         all_values.append(values)

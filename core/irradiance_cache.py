@@ -121,7 +121,9 @@ class _GrowingArray:
         rows = np.asarray(rows, dtype=self._buffer.dtype)
         need = self._count + len(rows)
         if need > len(self._buffer):
-            grown = np.zeros((max(need, 2 * len(self._buffer)), *self._buffer.shape[1:]), self._buffer.dtype)
+            # Uninitialised: only the first _count rows are ever read (zeros cost page faults
+            # over the whole doubled buffer).
+            grown = np.empty((max(need, 2 * len(self._buffer)), *self._buffer.shape[1:]), self._buffer.dtype)
             grown[:self._count] = self.data
             self._buffer = grown
         self._buffer[self._count:need] = rows
