@@ -10,12 +10,12 @@ error has the reference's own noise removed: two independent halves a, b give
 
 --reference cycles (256²: about 15 min, 10 of them for Cycles' 2 × 2048 samples):
 Cycles' Diffuse bake, Indirect only.
---reference brute (512²: about 25 min): two brute-force bakes at 1024 samples with
+--reference brute (512²: about 5 min): two brute-force bakes at 1024 samples with
 different seeds are both the reference and brute force's own measurement: each one's error
 against the converged brute-force value is √(MSE(a − b)/2).  That value carries brute
 force's lookup bias (core.gather, a texel's blur), which the cache shares, so this measures
-the cache against brute force, not against Cycles; the Cycles ratio is extrapolated from
-Cycles' measured time per texel at lower resolution (Cycles' time is linear in texels).
+the cache against brute force, not against Cycles, and is stricter on the cache: its own
+interpolation error counts in full, brute force's bias not at all.
 """
 import argparse
 import json
