@@ -215,3 +215,18 @@ def test_back_faces_are_not_read_from_the_front_sides_lightmap():
     floor_path, floor_brute = reference[0], gathered[0]
     assert np.all(floor_path[..., :3] == 0.0)
     assert np.all(floor_brute[..., :3] == 0.0)
+
+
+def test_direct_light_rays_per_texel_follow_what_the_texel_shows():
+    # Indirect light alone only looks the direct light up (B_0), so brute force bakes it
+    # with an intermediate pass's rays; full and direct light show it and take them all.
+    from gibake.core.bake import BakeSettings
+
+    def rays(**kw):
+        return BakeSettings(method="brute", **kw).texel_samples
+
+    assert rays(lighting="indirect", samples=1024) == 256
+    assert rays(lighting="indirect", samples=8) == 4
+    assert rays(lighting="indirect", samples=2) == 2
+    assert rays(lighting="indirect", samples=1024, direct_samples=100) == 100
+    assert rays(lighting="full", samples=1024) == rays(lighting="direct", samples=1024) == 1024
