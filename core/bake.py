@@ -372,13 +372,18 @@ def write_record_image(folder, name, cache):
     write_image(os.path.join(folder, f"{safe_file_stem(name, set())}_records.png"), record_debug_image(cache))
 
 
+def _objects_label(work):
+    """How progress messages name the targets of a pass over all of them."""
+    return ", ".join(t.lightmap.name for t in work) if len(work) <= 3 else f"{len(work)} objects"
+
+
 def _per_object_values(settings, tracer, geometry, work, scene_lights, timer, should_stop, result_cache):
     """AO, direct light or path-traced light, object after object: list of (k, …) values."""
     total_work = sum(t.texels.count for t in work) or 1
     if settings.lighting == "ao" and settings.method != "ic":
         # Every object's items in one stream (core.texel_rays.fill_passes): no core waits
         # at an object's end.
-        names = ", ".join(t.lightmap.name for t in work) if len(work) <= 3 else f"{len(work)} objects"
+        names = _objects_label(work)
         yield (0.0, f"tracing {names}")
         with timer.stage("trace"):
             passes = [ao_brute_force_pass(tracer, target.surface, settings.samples, settings.ao_distance,
@@ -450,7 +455,7 @@ def _gathered_values(settings, tracer, geometry, work, scene_lights, timer, shou
     # samples for the texel's value (core.gather.final_gather_steps, `hemisphere`).
     shared_rays = settings.lighting == "full" and settings.method != "ic"
     # Every object's items run as one stream per pass (core.texel_rays.fill_passes).
-    names = ", ".join(t.lightmap.name for t in work) if len(work) <= 3 else f"{len(work)} objects"
+    names = _objects_label(work)
     texel_count = sum(t.texels.count for t in work)
     # What the direct pass's cosine rays find then only feeds the first gather's lookups
     # (B_0), so it takes as few rays as an intermediate gather pass.
