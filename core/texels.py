@@ -266,6 +266,14 @@ def _texel_candidates(pix, double_area, usable, lo, hi, width, bias_x, bias_y, e
                     w2 = 1.0 - w0 - w1
                     if w0 >= -1e-9 and w1 >= -1e-9 and w2 >= -1e-9:
                         if fill == 1:
+                            # Which triangle owns a texel whose centre two of them cover (the
+                            # centre on their shared edge, e.g. a quad's diagonal): Blender's
+                            # bake rasterizer shifts the UVs by CYCLES_PIXEL_BIAS before scan
+                            # conversion, so it tests a point a hair off the centre, which
+                            # only one of them contains; where triangles truly overlap the
+                            # last one scanned wins.  Footprint samples stay in the owner's
+                            # triangle, so the owner matters where light changes across the
+                            # texel (a shadow edge crossing the diagonal).
                             qx, qy = px + bias_x, py + bias_y
                             v0 = ((bx - qx) * (cy - qy) - (by - qy) * (cx - qx)) / area
                             v1 = ((cx - qx) * (ay - qy) - (cy - qy) * (ax - qx)) / area
