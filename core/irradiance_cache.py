@@ -231,6 +231,7 @@ class TexelIrradianceCache:
             "hit_v": _GrowingArray((m, n), np.float32), "hit_distances": _GrowingArray((m, n), np.float32),
             "dead": _GrowingArray((m, n), bool), "raw_radii": _GrowingArray((), np.float32),
             "placement_radiance": _GrowingArray((m, n, 3), np.float32),
+            "start_offsets": _GrowingArray((3,), np.float32),
         }
         self.radii = np.zeros(0, np.float32)
         self.rays_traced = 0
@@ -253,6 +254,7 @@ class TexelIrradianceCache:
     dead = property(lambda self: self._columns["dead"].data)
     raw_radii = property(lambda self: self._columns["raw_radii"].data)
     placement_radiance = property(lambda self: self._columns["placement_radiance"].data)
+    start_offsets = property(lambda self: self._columns["start_offsets"].data)
 
     def _footprints(self):
         """Footprint points of the texels a single point cannot stand for.
@@ -363,6 +365,7 @@ class TexelIrradianceCache:
         # out of the radius too.
         dead = dot(directions.reshape(len(rows), m * n, 3), ground[:, None, :]).reshape(len(rows), m, n) <= 0.0
         flat_o = np.repeat(origins, m * n, axis=0)
+        start_offsets = np.zeros((len(rows), 3), np.float32)
         edge = np.flatnonzero(self.edge_index[rows] >= 0)
         if len(edge):
             # A record on such a texel gathers over its footprint's free points, as brute
@@ -378,6 +381,8 @@ class TexelIrradianceCache:
             starts = np.take_along_axis(points, pick[..., None], axis=1).reshape(-1, 3)
             faces = np.repeat(ground[edge], m * n, axis=0)
             flat_o.reshape(len(rows), m * n, 3)[edge] = offset_ray_origin(starts, faces).reshape(len(edge), m * n, 3)
+            start_offsets[edge] = (starts.reshape(len(edge), m * n, 3).astype(np.float64).mean(axis=1)
+                                   - surface.positions[rows[edge]])
         flat_d = directions.reshape(-1, 3)
         with self.stopwatch.part("trace"):
             triangle, distance, u, v = self.tracer.intersect(flat_o, flat_d, UNBOUNDED, parallel=True)
@@ -391,7 +396,8 @@ class TexelIrradianceCache:
         first = len(self.raw_radii)
         for name, batch in (("record_texels", rows), ("frames", frames), ("local_directions", local),
                             ("hit_triangles", np.where(dead, -1, triangle)), ("hit_u", u.reshape(shape)),
-                            ("hit_v", v.reshape(shape)), ("hit_distances", distance), ("dead", dead)):
+                            ("hit_v", v.reshape(shape)), ("hit_distances", distance), ("dead", dead),
+                            ("start_offsets", start_offsets)):
             columns[name].append(batch)
         # Radiance's limit R ≤ E / |∇t E|: where light changes fast (a shadow's edge seen
         # across the floor, the wall beside a corner) records shrink until the first-order
@@ -464,6 +470,12 @@ class TexelIrradianceCache:
             # every record as raised for the guard).
             translational = guard_translational_gradients(translational, irradiance, np.zeros_like(self.radii),
                                                           self.radii, self.min_radii[rows], distances, s.gradient_guard)
+            # A record on a texel across an edge or contact outline gathered from its free
+            # footprint points, so its strata's mean is the irradiance at their centroid,
+            # not at the texel centre where the record stands: shift it back to the centre
+            # along the gradient, or the footprint mean at interpolation would move it by
+            # the gradient once more.
+            irradiance = (irradiance - np.einsum("ra,rac->rc", self.start_offsets, translational)).astype(np.float32)
         else:
             rotational = translational = np.zeros((len(rows), 3, 3), np.float32)
         return IrradianceRecords(self.surface.positions[rows], self.surface.shading_normals[rows], irradiance,

@@ -56,6 +56,36 @@ def test_cache_matches_the_path_tracer_and_gradients_reduce_its_error(path_refer
     assert a < 0.6 * c and b < 0.6 * d, (a, c, b, d)
 
 
+def chart_border(alpha):
+    """(h, w) bool: covered texels with an uncovered 4-neighbour (texels across a chart's
+    edge, whose centre lies on it)."""
+    inside = np.pad(alpha == 1, 1)
+    interior = inside[:-2, 1:-1] & inside[2:, 1:-1] & inside[1:-1, :-2] & inside[1:-1, 2:]
+    return (alpha == 1) & ~interior
+
+
+def test_records_across_chart_edges_stand_for_their_texel():
+    # A record on a texel across its triangle's edge gathers from the footprint points
+    # inside, so its strata's mean belongs to their centroid, not the texel centre where the
+    # record stands; interpolation there averages the same points with the gradient.
+    # Without shifting the record back to the centre, the box's edge ring (the cube's own
+    # edges, where light changes fastest) read the gradient twice: measured relative RMSE
+    # 3.2 % and mean −0.65 % against brute force at 4096 samples; with it, 1.3 % and +0.07 %,
+    # as the box's interior (1.5 %).
+    geometry, lights = box_on_floor()
+    reference, _ = bake_pixels(geometry, lights, lighting="indirect", method="brute", resolution=64, samples=4096,
+                               bounces=2)
+    cached, _ = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=64, samples=1024,
+                            bounces=2)
+    ours, theirs = cached[1], reference[1]
+    ring = chart_border(theirs[..., 3]) & (ours[..., 3] == 1)
+    assert ring.sum() > 400
+    d = ours[..., :3][ring] - theirs[..., :3][ring]
+    scale = theirs[..., :3][theirs[..., 3] == 1].mean()
+    mean, rmse = d.mean() / scale, np.sqrt((d ** 2).mean()) / scale
+    assert abs(mean) < 0.003 and rmse < 0.02, (mean, rmse)
+
+
 def test_nothing_leaks_under_a_box_resting_on_the_floor():
     # Floor texels under the box touch it (core.contact): they get no light at all, as in
     # brute force and in Cycles, however big the records around them are.
