@@ -497,15 +497,18 @@ class TexelIrradianceCache:
                 self.hit_v[records].reshape(-1), self.hit_distances[records].reshape(-1),
                 strata_to_world(self.local_directions[records], self.frames[records]).reshape(-1, 3))
 
-    def _shade_chunks(self, shape, chunks, shade):
+    def _shade_chunks(self, shape, chunks, shade, out=None):
         """shade(number) → (p, 3) for each SHADE_CHUNK piece of hit rows, on the tracer's
-        pool; the results scattered into (shape…, 3) float32 (0 where nothing was hit: the
-        records' irradiance and gradients are float32 too, and at 1024 rays per record
-        float64 here cost 24 B per stratum)."""
-        out = np.zeros((int(np.prod(shape)), 3), np.float32)
+        pool; the results scattered into (shape…, 3) float32 `out` (made if None, 0 where
+        nothing was hit: the records' irradiance and gradients are float32 too, and at 1024
+        rays per record float64 here cost 24 B per stratum)."""
+        if out is None:
+            out = np.zeros((*shape, 3), np.float32)
+        flat = out.view()
+        flat.shape = (-1, 3)  # raises rather than copy: the rows must land in out
         for part, value in zip(chunks, self.tracer.map_in_order(shade, range(len(chunks)))):
-            out[part] = value
-        return out.reshape(*shape, 3)
+            flat[part] = value
+        return out
 
     def radiance_at_level(self, hit_light, level: int):
         """(r, M, N, 3) float32 ρ · B_level at every stratum's hit (0 for misses and dead
@@ -519,7 +522,7 @@ class TexelIrradianceCache:
                 def shade(number):
                     return hit_light.outgoing_prepared(prepared[number], level)
 
-                out[records] = self._shade_chunks(out[records].shape[:3], chunks, shade)
+                self._shade_chunks(None, chunks, shade, out=out[records])
             return out
 
     def prepared_radiance(self, hit_light, depth: int, records=slice(None)):
