@@ -497,13 +497,11 @@ class TexelIrradianceCache:
                 self.hit_v[records].reshape(-1), self.hit_distances[records].reshape(-1),
                 strata_to_world(self.local_directions[records], self.frames[records]).reshape(-1, 3))
 
-    def _shade_chunks(self, shape, chunks, shade, out=None):
+    def _shade_chunks(self, chunks, shade, out):
         """shade(number) → (p, 3) for each SHADE_CHUNK piece of hit rows, on the tracer's
-        pool; the results scattered into (shape…, 3) float32 `out` (made if None, 0 where
-        nothing was hit: the records' irradiance and gradients are float32 too, and at 1024
-        rays per record float64 here cost 24 B per stratum)."""
-        if out is None:
-            out = np.zeros((*shape, 3), np.float32)
+        pool; the results scattered into out (r, M, N, 3) float32, zeros where nothing was
+        hit (the records' irradiance and gradients are float32 too, and at 1024 rays per
+        record float64 here cost 24 B per stratum).  Returns out."""
         flat = out.view()
         flat.shape = (-1, 3)  # raises rather than copy: the rows must land in out
         for part, value in zip(chunks, self.tracer.map_in_order(shade, range(len(chunks)))):
@@ -522,7 +520,7 @@ class TexelIrradianceCache:
                 def shade(number):
                     return hit_light.outgoing_prepared(prepared[number], level)
 
-                self._shade_chunks(None, chunks, shade, out=out[records])
+                self._shade_chunks(chunks, shade, out[records])
             return out
 
     def prepared_radiance(self, hit_light, depth: int, records=slice(None)):
@@ -542,7 +540,8 @@ class TexelIrradianceCache:
 
         prepared = self.tracer.map_in_order(prepare, range(len(chunks)))
         self._prepared.append((records, chunks, prepared))
-        return self._shade_chunks(shape, chunks, lambda number: hit_light.outgoing_prepared(prepared[number], 0))
+        return self._shade_chunks(chunks, lambda number: hit_light.outgoing_prepared(prepared[number], 0),
+                                  np.zeros((*shape, 3), np.float32))
 
 
 def _chunks(rows):
