@@ -336,11 +336,11 @@ def _placed_cache(settings, tracer, target, order, timer, stats, progress, hit_l
         cache = TexelIrradianceCache(tracer, target.surface, target.texels, target.lightmap.resolution,
                                      settings.cache_settings(), settings.seed, 100_003 + order, target.contact_probe)
     if hit_light is None:
-        def shade(records):
-            return cache.ao_radiance(settings.ao_distance, records)
+        def shade(batch):
+            return cache.ao_radiance(settings.ao_distance, batch)
     else:
-        def shade(records):
-            return cache.prepared_radiance(hit_light, max(0, int(settings.bounces) - 1), records)
+        def shade(batch):
+            return cache.prepared_radiance(hit_light, max(0, int(settings.bounces) - 1), batch)
     yield from _drain(cache.place_records_steps(shade), timer, progress)
     stats.setdefault("caches", []).append((target.lightmap.name, cache))
     if settings.debug_records:

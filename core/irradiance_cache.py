@@ -130,6 +130,30 @@ class _GrowingArray:
         self._count = need
 
 
+@dataclass
+class _StrataBatch:
+    """The strata of the records one placement pass made (records: their slice of the
+    cache's records, b of them).
+
+    local_directions (b, M, N, 3) float32; hit_triangles (b, M, N) int32 (−1: miss or
+    dead), hit_u, hit_v (b, M, N) float32 (Embree's; dropped once shaded), hit_distances
+    (b, M, N) float32 (inf: miss), dead (b, M, N) bool (below the geometric surface);
+    after shading, placement_radiance (b, M, N, 3) float32 and, for irradiance, the hit
+    rows in SHADE_CHUNK pieces (chunks) with their core.gather.PreparedHits (prepared).
+    """
+
+    records: slice
+    local_directions: np.ndarray
+    hit_triangles: np.ndarray
+    hit_u: np.ndarray
+    hit_v: np.ndarray
+    hit_distances: np.ndarray
+    dead: np.ndarray
+    placement_radiance: np.ndarray = None
+    chunks: list = None
+    prepared: list = None
+
+
 def texel_footprints(surface):
     """World edge length of each texel: (k,) float64 sqrt(|∂p/∂x × ∂p/∂y|)."""
     if surface.position_dx is None:
@@ -223,38 +247,31 @@ class TexelIrradianceCache:
         self.free_fraction = np.where(self.contact == FULL, 0.0, 1.0).astype(np.float32)
         self.free_fraction[self.edge_rows] = np.where(self.contact[self.edge_rows] == FULL, 0.0,
                                                       self.edge_free.sum(axis=1) / edge_inside.sum(axis=1))
-        m, n = self.m, self.n
         self._columns = {
             "record_texels": _GrowingArray((), np.int64), "frames": _GrowingArray((3, 3), np.float32),
-            "local_directions": _GrowingArray((m, n, 3), np.float32),
-            "hit_triangles": _GrowingArray((m, n), np.int32), "hit_u": _GrowingArray((m, n), np.float32),
-            "hit_v": _GrowingArray((m, n), np.float32), "hit_distances": _GrowingArray((m, n), np.float32),
-            "dead": _GrowingArray((m, n), bool), "raw_radii": _GrowingArray((), np.float32),
-            "placement_radiance": _GrowingArray((m, n, 3), np.float32),
-            "start_offsets": _GrowingArray((3,), np.float32),
+            "raw_radii": _GrowingArray((), np.float32), "start_offsets": _GrowingArray((3,), np.float32),
         }
+        self.batches = []  # _StrataBatch per placement pass
         self.radii = np.zeros(0, np.float32)
         self.rays_traced = 0
         self.iterations = 0
-        self._prepared = []  # (records slice, hit chunks, PreparedHits per chunk) per placement batch
         # trace: record rays; shade: radiance at their hits; records: irradiance,
         # gradients, radii; lookup: building the grid and querying every texel.
         self.stopwatch = _Stopwatch()
 
-    # Per record: texel, frame (rows tangent, bitangent, normal), strata directions, hits
-    # (triangle −1: miss or dead), hit distances (inf: miss), dead strata, raw radius and
-    # the radiance `shade` gave at placement (the first pass's, reused).
+    # Per record: texel, frame (rows tangent, bitangent, normal), raw radius and the offset
+    # of its strata's mean start point from the texel (0 but across edges); its strata are
+    # in `batches`.
     record_texels = property(lambda self: self._columns["record_texels"].data)
     frames = property(lambda self: self._columns["frames"].data)
-    local_directions = property(lambda self: self._columns["local_directions"].data)
-    hit_triangles = property(lambda self: self._columns["hit_triangles"].data)
-    hit_u = property(lambda self: self._columns["hit_u"].data)
-    hit_v = property(lambda self: self._columns["hit_v"].data)
-    hit_distances = property(lambda self: self._columns["hit_distances"].data)
-    dead = property(lambda self: self._columns["dead"].data)
     raw_radii = property(lambda self: self._columns["raw_radii"].data)
-    placement_radiance = property(lambda self: self._columns["placement_radiance"].data)
     start_offsets = property(lambda self: self._columns["start_offsets"].data)
+
+    @property
+    def placement_radiance(self):
+        """The radiance `shade` gave each batch's strata at placement (the first pass's,
+        reused): one (b, M, N, 3) float32 per batch."""
+        return [batch.placement_radiance for batch in self.batches]
 
     def _footprints(self):
         """Footprint points of the texels a single point cannot stand for.
@@ -324,7 +341,7 @@ class TexelIrradianceCache:
     def place_records_steps(self, shade):
         """Wavefront placement, as steps (fraction of texels covered yielded).
 
-        shade: callable(records slice) → (r, M, N, 3) radiance of those records' strata
+        shade: callable(_StrataBatch) → (b, M, N, 3) radiance of that batch's strata
         (gathered_radiance or ao_radiance), used to limit radii by the gradient.
         """
         count = len(self.surface.positions)
@@ -394,18 +411,19 @@ class TexelIrradianceCache:
         raw = record_validity_radii(local, counted, self.settings.radius_method)
         columns = self._columns
         first = len(self.raw_radii)
-        for name, batch in (("record_texels", rows), ("frames", frames), ("local_directions", local),
-                            ("hit_triangles", np.where(dead, -1, triangle)), ("hit_u", u.reshape(shape)),
-                            ("hit_v", v.reshape(shape)), ("hit_distances", distance), ("dead", dead),
-                            ("start_offsets", start_offsets)):
-            columns[name].append(batch)
+        for name, values in (("record_texels", rows), ("frames", frames), ("start_offsets", start_offsets)):
+            columns[name].append(values)
+        new = slice(first, first + len(rows))
+        batch = _StrataBatch(new, local, np.where(dead, -1, triangle), u.reshape(shape), v.reshape(shape), distance,
+                             dead)
+        self.batches.append(batch)
         # Radiance's limit R ≤ E / |∇t E|: where light changes fast (a shadow's edge seen
         # across the floor, the wall beside a corner) records shrink until the first-order
         # term could at most double or cancel their value.
-        new = slice(first, len(self.record_texels))
         with self.stopwatch.part("shade"):
-            radiance = shade(new)
-        columns["placement_radiance"].append(radiance)
+            radiance = shade(batch)
+        batch.placement_radiance = radiance
+        batch.hit_u = batch.hit_v = None  # shade has prepared the hits: they are not read again
         irradiance = record_irradiance(radiance).astype(np.float64).mean(axis=1)
         gradient = translational_gradient_local(radiance, counted).astype(np.float64).mean(axis=2)
         magnitude = np.linalg.norm(gradient, axis=1)
@@ -427,7 +445,8 @@ class TexelIrradianceCache:
         return len(self.record_texels)
 
     def interpolate(self, radiance):
-        """Texel irradiance from per-stratum radiance (r, M, N, 3): (k, 3) float32 E.
+        """Texel irradiance from per-stratum radiance, one (b, M, N, 3) array per batch (as
+        placement_radiance, radiance_at_level, ao_radiance give): (k, 3) float32 E.
 
         Misses and dead strata must carry 0 (or the world, for AO's open sky).
         """
@@ -454,52 +473,60 @@ class TexelIrradianceCache:
         return np.maximum(values, 0.0) * self.free_fraction[:, None]
 
     def _records_from(self, radiance):
-        """core.irradiance_records.IrradianceRecords of this radiance (r, M, N, 3)."""
-        s = self.settings
+        """core.irradiance_records.IrradianceRecords of this radiance (a (b, M, N, 3) array
+        per batch)."""
         rows = self.record_texels
-        irradiance = record_irradiance(radiance)
-        if s.gradients:
-            distances = np.where(self.dead, np.inf, self.hit_distances)
-            floor = GRADIENT_DISTANCE_FLOOR * self.min_radii[rows]
-            distances = np.maximum(distances, floor[:, None, None])
-            rotational = gradients_to_world(rotational_gradient_local(self.local_directions, radiance), self.frames)
-            translational = gradients_to_world(translational_gradient_local(radiance, distances), self.frames)
-            # Every record's first-order term is limited, not only those raised to R_min:
-            # a record near a corner meets the adjacent wall at tiny distances, and 1/d
-            # gradients there would throw texels at its rim far off (raw radius 0 marks
-            # every record as raised for the guard).
-            translational = guard_translational_gradients(translational, irradiance, np.zeros_like(self.radii),
-                                                          self.radii, self.min_radii[rows], distances, s.gradient_guard)
-            # A record on a texel across an edge or contact outline gathered from its free
-            # footprint points, so its strata's mean is the irradiance at their centroid,
-            # not at the texel centre where the record stands: shift it back to the centre
-            # along the gradient, or the footprint mean at interpolation would move it by
-            # the gradient once more.
-            irradiance = (irradiance - np.einsum("ra,rac->rc", self.start_offsets, translational)).astype(np.float32)
-        else:
-            rotational = translational = np.zeros((len(rows), 3, 3), np.float32)
+        weight_radii = self._weight_radii()
+        if not self.batches:
+            empty = np.zeros((0, 3), np.float32)
+            return IrradianceRecords(self.surface.positions[rows], self.surface.shading_normals[rows], empty,
+                                     np.zeros((0, 3, 3), np.float32), np.zeros((0, 3, 3), np.float32), weight_radii)
+        # Batch by batch: every quantity is per record, and the strata stay where placement
+        # put them (no columns of all strata, grown or concatenated).
+        parts = [self._batch_records(batch, values) for batch, values in zip(self.batches, radiance, strict=True)]
+        irradiance, rotational, translational = (np.concatenate(column) for column in zip(*parts))
         return IrradianceRecords(self.surface.positions[rows], self.surface.shading_normals[rows], irradiance,
-                                 rotational, translational, self._weight_radii())
+                                 rotational, translational, weight_radii)
 
-    def ao_radiance(self, distance: float, records=slice(None)):
-        """(r, M, N, 3) float32 for `records`: 1 where a stratum is open within `distance`
-        (≤ 0: no occluder counts, as core.ao), else 0."""
-        open_sky = ~self.dead[records] & ((self.hit_triangles[records] < 0) | (self.hit_distances[records] > distance)
-                                          | (distance <= 0.0))
+    def _batch_records(self, batch, radiance):
+        """(irradiance (b, 3), rotational and translational gradients (b, 3, 3)) float32 of
+        one batch's records from its strata's radiance (b, M, N, 3)."""
+        s = self.settings
+        records = batch.records
+        irradiance = record_irradiance(radiance)
+        if not s.gradients:
+            zeros = np.zeros((len(irradiance), 3, 3), np.float32)
+            return irradiance, zeros, zeros
+        frames = self.frames[records]
+        min_radii = self.min_radii[self.record_texels[records]]
+        distances = np.where(batch.dead, np.inf, batch.hit_distances)
+        distances = np.maximum(distances, (GRADIENT_DISTANCE_FLOOR * min_radii)[:, None, None])
+        rotational = gradients_to_world(rotational_gradient_local(batch.local_directions, radiance), frames)
+        translational = gradients_to_world(translational_gradient_local(radiance, distances), frames)
+        # Every record's first-order term is limited, not only those raised to R_min: a
+        # record near a corner meets the adjacent wall at tiny distances, and 1/d gradients
+        # there would throw texels at its rim far off (raw radius 0 marks every record as
+        # raised for the guard).
+        radii = self.radii[records]
+        translational = guard_translational_gradients(translational, irradiance, np.zeros_like(radii), radii,
+                                                      min_radii, distances, s.gradient_guard)
+        # A record on a texel across an edge or contact outline gathered from its free
+        # footprint points, so its strata's mean is the irradiance at their centroid, not
+        # at the texel centre where the record stands: shift it back to the centre along
+        # the gradient, or the footprint mean at interpolation would move it by the
+        # gradient once more.
+        irradiance = (irradiance - np.einsum("ra,rac->rc", self.start_offsets[records], translational))
+        return irradiance.astype(np.float32), rotational, translational
+
+    def ao_radiance(self, distance: float, batch):
+        """(b, M, N, 3) float32 for a batch's strata: 1 where a stratum is open within
+        `distance` (≤ 0: no occluder counts, as core.ao), else 0."""
+        open_sky = ~batch.dead & ((batch.hit_triangles < 0) | (batch.hit_distances > distance) | (distance <= 0.0))
         return np.repeat(open_sky[..., None].astype(np.float32), 3, axis=-1)
-
-    def _strata_hits(self, records):
-        """Flat stratum data of `records`: (shape (r, M, N), rows of the strata that hit,
-        triangle, u, v (float32), hit distances, world directions (·, 3) float32)."""
-        triangle = self.hit_triangles[records]
-        shape, triangle = triangle.shape, triangle.reshape(-1)
-        return (shape, np.flatnonzero(triangle >= 0), triangle, self.hit_u[records].reshape(-1),
-                self.hit_v[records].reshape(-1), self.hit_distances[records].reshape(-1),
-                strata_to_world(self.local_directions[records], self.frames[records]).reshape(-1, 3))
 
     def _shade_chunks(self, chunks, shade, out):
         """shade(number) → (p, 3) for each SHADE_CHUNK piece of hit rows, on the tracer's
-        pool; the results scattered into out (r, M, N, 3) float32, zeros where nothing was
+        pool; the results scattered into out (b, M, N, 3) float32, zeros where nothing was
         hit (the records' irradiance and gradients are float32 too, and at 1024 rays per
         record float64 here cost 24 B per stratum).  Returns out."""
         flat = out.view()
@@ -509,28 +536,32 @@ class TexelIrradianceCache:
         return out
 
     def radiance_at_level(self, hit_light, level: int):
-        """(r, M, N, 3) float32 ρ · B_level at every stratum's hit (0 for misses and dead
-        strata), from the hits prepared at placement (prepared_radiance), on the tracer's
-        pool."""
-        if level == 0 and len(self.placement_radiance) == self.record_count:
+        """ρ · B_level at every stratum's hit (0 for misses and dead strata), one (b, M, N,
+        3) float32 array per batch, from the hits prepared at placement
+        (prepared_radiance), on the tracer's pool."""
+        if level == 0 and all(batch.placement_radiance is not None for batch in self.batches):
             return self.placement_radiance
         with self.stopwatch.part("shade"):
-            out = np.zeros((*self.hit_triangles.shape, 3), np.float32)
-            for records, chunks, prepared in self._prepared:
+            out = []
+            for batch in self.batches:
                 def shade(number):
-                    return hit_light.outgoing_prepared(prepared[number], level)
+                    return hit_light.outgoing_prepared(batch.prepared[number], level)
 
-                self._shade_chunks(chunks, shade, out[records])
+                out.append(self._shade_chunks(batch.chunks, shade,
+                                              np.zeros((*batch.hit_triangles.shape, 3), np.float32)))
             return out
 
-    def prepared_radiance(self, hit_light, depth: int, records=slice(None)):
-        """(r, M, N, 3) float32 ρ · B_0 at the strata hits of `records` (0 for misses and
-        dead strata).  The hits are prepared for levels up to `depth` and kept
-        (core.gather.PreparedHits): later bounces re-use their lookups and the light
+    def prepared_radiance(self, hit_light, depth: int, batch):
+        """(b, M, N, 3) float32 ρ · B_0 at the strata hits of a batch (0 for misses and
+        dead strata).  The hits are prepared for levels up to `depth` and kept in the
+        batch (core.gather.PreparedHits): later bounces re-use their lookups and the light
         samples and onward rays of hits evaluated on the spot."""
-        shape, rows, triangle, u, v, t, directions = self._strata_hits(records)
+        triangle = batch.hit_triangles.reshape(-1)
+        rows = np.flatnonzero(triangle >= 0)
+        u, v, t = batch.hit_u.reshape(-1), batch.hit_v.reshape(-1), batch.hit_distances.reshape(-1)
+        directions = strata_to_world(batch.local_directions, self.frames[batch.records]).reshape(-1, 3)
         chunks = _chunks(rows)
-        first = 0 if records.start is None else records.start
+        first = batch.records.start
 
         def prepare(number):
             part = chunks[number]
@@ -538,10 +569,10 @@ class TexelIrradianceCache:
             return hit_light.prepare(triangle[part], u[part].astype(np.float64), v[part].astype(np.float64),
                                      directions[part], t[part], depth, rng)
 
-        prepared = self.tracer.map_in_order(prepare, range(len(chunks)))
-        self._prepared.append((records, chunks, prepared))
-        return self._shade_chunks(chunks, lambda number: hit_light.outgoing_prepared(prepared[number], 0),
-                                  np.zeros((*shape, 3), np.float32))
+        batch.chunks = chunks
+        batch.prepared = self.tracer.map_in_order(prepare, range(len(chunks)))
+        return self._shade_chunks(chunks, lambda number: hit_light.outgoing_prepared(batch.prepared[number], 0),
+                                  np.zeros((*batch.hit_triangles.shape, 3), np.float32))
 
 
 def _chunks(rows):
