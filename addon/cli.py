@@ -57,7 +57,8 @@ def build_parser(with_scene: bool) -> argparse.ArgumentParser:
     cache.add_argument("--kappa", type=float, default=4.0,
                        help="κ of the record weight: larger means smaller records, more of them (default: 4)")
     cache.add_argument("--min-radius", type=float, default=1.5,
-                       help="smallest record radius, in texels (default: 1.5)")
+                       help="smallest record radius, in texels (default: 1.5); for indirect light "
+                            "never below 1.5%% of the object's size")
     cache.add_argument("--max-radius", type=float, default=0.0,
                        help="largest record radius, in texels (default: 0 = automatic, "
                             "max(10 × min radius, 10%% of the object's size))")

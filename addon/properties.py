@@ -82,7 +82,8 @@ class GIBakeSceneSettings(bpy.types.PropertyGroup):
                                 default=0, min=0, soft_max=4096, max=1 << 20)
     kappa: FloatProperty(name="Kappa", description="Record weight's κ: larger means smaller records, more of them",
                          default=4.0, min=0.05, soft_max=8.0, max=100.0)
-    min_radius: FloatProperty(name="Min Radius", description="Smallest record radius, in texels", default=1.5,
+    min_radius: FloatProperty(name="Min Radius", description="Smallest record radius, in texels (for indirect light, "
+                              "never below 1.5% of the object's size)", default=1.5,
                               min=0.1, soft_max=16.0)
     max_radius: FloatProperty(name="Max Radius",
                               description="Largest record radius, in texels (0: 10% of the object's size, "

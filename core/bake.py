@@ -21,7 +21,7 @@ from .ao import STEP_RAYS as AO_STEP_RAYS, ao_brute_force_pass
 from .direct import STEP_RAYS, direct_light_pass, direct_light_steps
 from .gather import HitLight, LightmapLookup, final_gather_pass, lookup_image
 from .indirect import indirect_light_steps
-from .irradiance_cache import CacheSettings, TexelIrradianceCache, record_debug_image
+from .irradiance_cache import AUTO_MIN_RADIUS_FRACTION, CacheSettings, TexelIrradianceCache, record_debug_image
 from .contact import contact_probe_for
 from .dilate import dilate
 from .errors import BakeCancelled, BakeInputError
@@ -112,9 +112,13 @@ class BakeSettings:
         return int(self.direct_samples) or int(self.samples)
 
     def cache_settings(self):
+        # AO keeps R_min in texels: it changes within the AO distance of every contact, and
+        # the size-relative floor raised the room's AO error at 256² (κ 4, 1024 rays per
+        # record) from 0.0045 to 0.0065 (core.irradiance_cache.AUTO_MIN_RADIUS_FRACTION).
+        fraction = 0.0 if self.lighting == "ao" else AUTO_MIN_RADIUS_FRACTION
         return CacheSettings(rays_per_record=int(self.samples), kappa=float(self.kappa),
-                             min_radius_texels=float(self.min_radius), max_radius_texels=float(self.max_radius),
-                             gradients=bool(self.gradients))
+                             min_radius_texels=float(self.min_radius), min_radius_fraction=fraction,
+                             max_radius_texels=float(self.max_radius), gradients=bool(self.gradients))
 
     @property
     def thread_count(self) -> int:

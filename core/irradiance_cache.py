@@ -50,6 +50,15 @@ UNBOUNDED = np.float32(1e30)
 # size keeps it tied to the geometry, as the issue asks.
 AUTO_MAX_RADIUS_FRACTION = 0.1
 SEED_MAX_RADIUS_FACTOR = 10.0
+# The automatic R_min: never below this fraction of the object's bounding-box diagonal
+# (nor below min_radius_texels footprints).  R_min in texels alone made the records crowd
+# every edge and contact ever more densely as the resolution grew, although the light
+# there does not change faster.  Measured on the Cornell room, indirect light, time to
+# reach brute force's 1024-sample error: at 128² the best R_min is the seed's 1.5 texels
+# (2 and 2.5 are worse), at 256² about 2 texels (3.1× brute against 2.5× at 1.5), at 512²
+# 3.5–5 texels (5.2–5.4× against 3.2×): about this fraction of the room's diagonal each
+# time, which then binds from about 256² on.
+AUTO_MIN_RADIUS_FRACTION = 0.015
 # The weight's distance term divides by this × the validity radius (REFERENCE.md §1: the
 # seed 2, Mitsuba 0.5, Lightmass 0.8).  Measured on room.blend, indirect, 128², 1024 rays
 # per record (RMSE against brute force at 1024 spp): scale 2 κ 1: 0.069; scale 1 κ 2:
@@ -75,13 +84,15 @@ EDGE_INSET = 1e-5
 class CacheSettings:
     """rays_per_record: M·N strata per record (500–5000 is the seed's range); kappa: the
     weight's κ (larger: smaller records, more of them); min_radius_texels: R_min in texel
-    footprints; max_radius_texels: R_max in texel footprints, 0 for automatic (see
+    footprints, and at least min_radius_fraction of the object's size (see
+    AUTO_MIN_RADIUS_FRACTION; 0: texels only); max_radius_texels: R_max in texel footprints, 0 for automatic (see
     AUTO_MAX_RADIUS_FRACTION); gradients: first-order interpolation; radius_method,
     gradient_guard: see core.irradiance_records."""
 
     rays_per_record: int = 512
     kappa: float = 4.0
     min_radius_texels: float = 1.5
+    min_radius_fraction: float = AUTO_MIN_RADIUS_FRACTION
     max_radius_texels: float = 0.0
     gradients: bool = True
     radius_method: str = "harmonic"
@@ -229,12 +240,13 @@ class TexelIrradianceCache:
         self.m, self.n = strata_shape(settings.rays_per_record)
         count = len(surface.positions)
         self.footprints = texel_footprints(surface)
-        self.min_radii = settings.min_radius_texels * self.footprints
+        low, high = (surface.positions.min(axis=0), surface.positions.max(axis=0)) if count else (0.0, 0.0)
+        diagonal = float(np.linalg.norm(np.asarray(high, np.float64) - low))
+        self.min_radii = np.maximum(settings.min_radius_texels * self.footprints,
+                                    settings.min_radius_fraction * diagonal)
         if settings.max_radius_texels > 0:
             self.max_radii = np.maximum(settings.max_radius_texels * self.footprints, self.min_radii)
         else:
-            low, high = surface.positions.min(axis=0), surface.positions.max(axis=0)
-            diagonal = float(np.linalg.norm(high.astype(np.float64) - low)) if count else 0.0
             self.max_radii = np.maximum(SEED_MAX_RADIUS_FACTOR * self.min_radii, AUTO_MAX_RADIUS_FRACTION * diagonal)
         self.epsilons = behind_epsilons(self.min_radii)
         self.contact = contact_states(contact_probe, surface)

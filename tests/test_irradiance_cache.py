@@ -163,6 +163,18 @@ def test_doubling_the_resolution_does_not_double_the_records_of_a_flat_floor():
     assert counts[1] < 2.0 * counts[0], counts
 
 
+def test_records_at_edges_and_contacts_stop_crowding_as_the_resolution_grows():
+    # R_min is at least a fraction of the object's size for irradiance
+    # (core.irradiance_cache.AUTO_MIN_RADIUS_FRACTION), so past the resolution where that
+    # floor binds, the records along the box's edges and its contact with the floor do not
+    # multiply with the texels.  Measured records 128² → 256², 128 rays: 2250 → 3168
+    # (×1.41); with R_min in texels only, 2409 → 5665 (×2.35).
+    geometry, lights = box_on_floor()
+    counts = [bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=res, samples=128,
+                          bounces=1)[1].cache["records"] for res in (128, 256)]
+    assert counts[1] < 1.6 * counts[0], counts
+
+
 def test_cached_ao_is_one_under_an_open_sky_and_close_to_brute_force():
     geometry = geometry_of(floor("Floor", is_target=True))
     pixels, _ = bake_pixels(geometry, SceneLights(), lighting="ao", method="ic", resolution=16, samples=512,
