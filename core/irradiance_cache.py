@@ -84,10 +84,10 @@ EDGE_INSET = 1e-5
 class CacheSettings:
     """rays_per_record: M·N strata per record (500–5000 is the seed's range); kappa: the
     weight's κ (larger: smaller records, more of them); min_radius_texels: R_min in texel
-    footprints, and at least min_radius_fraction of the object's size (see
-    AUTO_MIN_RADIUS_FRACTION; 0: texels only); max_radius_texels: R_max in texel footprints, 0 for automatic (see
-    AUTO_MAX_RADIUS_FRACTION); gradients: first-order interpolation; radius_method,
-    gradient_guard: see core.irradiance_records."""
+    footprints; min_radius_fraction: R_min's floor as a fraction of the object's size (see
+    AUTO_MIN_RADIUS_FRACTION; 0: texels only); max_radius_texels: R_max in texel
+    footprints, 0 for automatic (see AUTO_MAX_RADIUS_FRACTION); gradients: first-order
+    interpolation; radius_method, gradient_guard: see core.irradiance_records."""
 
     rays_per_record: int = 512
     kappa: float = 4.0
