@@ -1,0 +1,896 @@
+"""Point-based GI, the micro-buffer: each receiver renders the surfel tree into a hemicube.
+
+The hemicube sits on the receiver's shading normal: a top face of R × R pixels and four
+half side faces of R × R/2 (R even), 3R² pixels covering the hemisphere exactly.  Each
+pixel p has its cosine-weighted solid angle W_p (Σ W_p = π), so
+
+    E = Σ_p W_p L_p        and        AO = 1 − Σ_p W_p c_p / π
+
+for pixel radiance L_p and coverage c_p ∈ [0, 1].  Per receiver:
+
+1. *Cut*: the tree is walked from the root.  A node whose bounding sphere lies below the
+   receiver's tangent plane is skipped; one whose bounding sphere subtends less than
+   `max_solid_angle` (π r² / d²) is kept whole; a leaf whose sphere is larger gives its
+   surfels one by one; otherwise its children are visited.  Surfels facing away (or seen
+   edge-on: the receiver's own plane) are culled.
+2. The cut is sorted by distance and drawn front to back: each element adds coverage
+   min(f, 1 − c_p) to the pixels it overlaps (f its own coverage of the pixel), so nearer
+   elements hide farther ones and no pixel counts more than once.
+   * Clusters and mid-field surfels: an axis-aligned square of equal solid angle (the
+     node's projected area toward the receiver / d²) in the face's plane, box-filtered
+     against the pixels.  Squares crossing a face's edge are drawn on every face they
+     reach, each clipped to its own face.
+   * Near-field surfels (solid angle above `near_solid_angle` or nearer than
+     `near_radii` of their radii): the surfel's exact polygon, clipped to each face's
+     pyramid and projected onto its plane (straight edges stay straight), with each
+     pixel's covered fraction computed exactly.  Surfels tile their surfaces, so a near
+     wall has neither gaps (leaks) nor overlaps (no enlarged disks: no over-occlusion at
+     convex edges).
+3. Each drawn element's weight w = Σ_p added coverage × W_p is what the receiver saw of
+   it: E = Σ w L(element) + the world through the uncovered pixels.  Kept per receiver
+   (`record`), later bounces re-read E from new radiance without drawing again.
+
+Directions below a tilted shading normal's geometric plane are covered from the start
+(they would leave through the surface, as for the other estimators).
+
+The kernels work on a receiver range [start, stop) and hold no GIL, so a thread pool can
+run chunks in parallel; every receiver is independent, so the result is the same for any
+chunking.
+"""
+
+import math
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+from .geometry import FLAT_COSINE
+from .pbgi_tree import MODE_BINS, MODE_MEAN, MEAN_NORMAL_FLOOR
+
+DEFAULT_RESOLUTION = 10
+DEFAULT_MAX_SOLID_ANGLE = 0.03
+# Surfels drawn as exact polygons: solid angle above this (sr), or nearer than
+# NEAR_RADII × their radius.
+DEFAULT_NEAR_SOLID_ANGLE = 0.03
+DEFAULT_NEAR_RADII = 3.0
+# Sub-samples per pixel side when integrating W_p.
+WEIGHT_SUBSAMPLES = 16
+# Surfels seen within this angle of edge-on (as a sine) are culled: the receiver's own
+# plane, where float rounding decides the side.
+EDGE_ON_SINE = 1e-4
+# ... or within this many float32 ULPs of the receiver's largest coordinate off its plane
+# (a receiver lies in its own surfels' planes up to the rounding of both points).
+PLANE_SLACK_ULPS = 16.0
+# Clusters nearer than this many radii are always opened (the receiver is inside or at them).
+OPEN_NODE_RADII = 1.0
+# Face axes (major, tangent, bitangent) of the hemicube: top, +x, −x, +y, −y (local frame).
+FACE_AXES = np.array([
+    [[0, 0, 1], [1, 0, 0], [0, 1, 0]],
+    [[1, 0, 0], [0, 1, 0], [0, 0, 1]],
+    [[-1, 0, 0], [0, -1, 0], [0, 0, 1]],
+    [[0, 1, 0], [-1, 0, 0], [0, 0, 1]],
+    [[0, -1, 0], [1, 0, 0], [0, 0, 1]],
+], np.float64)
+# Squares are drawn on faces whose plane holds their centre within this coordinate (the
+# face spans [−1, 1]): a square centred at 2 reaches the face only above ~0.36 sr, the size
+# of a near-field surfel, which is drawn as a polygon instead.
+SPILL_REACH = 2.0
+# The face across each edge of a face (a > 1, a < −1, b > 1, b < −1; −1: none, the
+# horizon), for the axes in FACE_AXES.
+_NEIGHBOUR = np.array([[1, 2, 3, 4], [3, 4, 0, -1], [4, 3, 0, -1], [2, 1, 0, -1], [1, 2, 0, -1]], np.int64)
+# Buckets of the per-receiver depth sort (log depth): a bucket spans ~0.3 % of depth on a
+# room-sized range, far below what layers (element extents) resolve.
+SORT_BUCKETS = 4096
+# Elements continue a pixel's first layer when their bounds touch the layer's, with a gap
+# allowed of this fraction of both boxes' sizes per axis (float rounding, and the bounds of
+# a surface's neighbouring pieces that only touch at a corner).
+ADJACENT_SLACK = 0.05
+# World cube map of the environment: texels per face side, sub-samples per texel side.
+WORLD_TABLE_SIZE = 32
+WORLD_TABLE_SUBSAMPLES = 4
+
+
+@dataclass
+class MicroBuffer:
+    """The hemicube layout at resolution R: pixel_direction (3R², 3) float64 local unit
+    directions of pixel centres, pixel_weight (3R²,) float64 cos-weighted solid angles
+    summing to π, face_offset (5,) int64 first pixel of each face."""
+
+    resolution: int
+    pixel_direction: np.ndarray
+    pixel_weight: np.ndarray
+    face_offset: np.ndarray
+
+
+def micro_buffer(resolution: int = DEFAULT_RESOLUTION) -> MicroBuffer:
+    """The hemicube of `resolution` pixels per face side (even, ≥ 2)."""
+    r = int(resolution)
+    if r < 2 or r % 2:
+        raise ValueError(f"PBGI raster resolution must be even and at least 2 (got {resolution})")
+    directions, weights, offsets = [], [], []
+    sub = (np.arange(WEIGHT_SUBSAMPLES) + 0.5) / WEIGHT_SUBSAMPLES
+    for face in range(5):
+        offsets.append(sum(len(w) for w in weights))
+        rows = r if face == 0 else r // 2
+        b_lo = -1.0 if face == 0 else 0.0
+        m, t, s = FACE_AXES[face]
+        j, i = np.meshgrid(np.arange(rows), np.arange(r), indexing="ij")
+        a0 = -1.0 + 2.0 * i.reshape(-1) / r
+        b0 = b_lo + 2.0 * j.reshape(-1) / r
+        centre = (m[None] + (a0 + 1.0 / r)[:, None] * t[None] + (b0 + 1.0 / r)[:, None] * s[None])
+        directions.append(centre / np.linalg.norm(centre, axis=1, keepdims=True))
+        # ∫ cos θ dω over the pixel: on the plane at unit distance, dω = dA / |v|³ and
+        # cos θ = v_z / |v|.
+        sa, sb = np.meshgrid(sub, sub, indexing="ij")
+        a = a0[:, None] + (2.0 / r) * sa.reshape(1, -1)
+        b = b0[:, None] + (2.0 / r) * sb.reshape(1, -1)
+        v = m[None, None] + a[..., None] * t[None, None] + b[..., None] * s[None, None]
+        length = np.linalg.norm(v, axis=2)
+        integrand = v[..., 2] / length ** 4
+        weights.append(integrand.mean(axis=1) * (2.0 / r) ** 2)
+    weight = np.concatenate(weights)
+    # The sub-sampled integral is within 1e-5 of π; scaling to π exactly makes a fully
+    # covered uniform hemisphere give exactly its radiance.
+    weight *= math.pi / weight.sum()
+    return MicroBuffer(r, np.concatenate(directions), weight, np.array(offsets, np.int64))
+
+
+def world_table(world, size: int = WORLD_TABLE_SIZE):
+    """(6·size², 3) float32 world radiance on a world-aligned cube map (faces +x, −x, +y,
+    −y, +z, −z; texels averaged over sub-samples), for pixels that see no surfel; a
+    uniform world gives a 1-texel table.  world: core.lights.WorldLight or None (black)."""
+    if world is None:
+        return np.zeros((6, 3), np.float32)
+    if world.environment is None:
+        return np.tile(np.asarray(world.radiance, np.float32), (6, 1))
+    n = int(size)
+    sub = (np.arange(WORLD_TABLE_SUBSAMPLES) + 0.5) / WORLD_TABLE_SUBSAMPLES
+    u = (np.arange(n)[:, None] + sub[None]).reshape(-1) / n * 2.0 - 1.0  # (n·s,)
+    a, b = np.meshgrid(u, u, indexing="ij")
+    faces = []
+    for axis in range(3):
+        for sign in (1.0, -1.0):
+            v = np.zeros(a.shape + (3,))
+            v[..., axis] = sign
+            v[..., (axis + 1) % 3] = a
+            v[..., (axis + 2) % 3] = b
+            v /= np.linalg.norm(v, axis=2, keepdims=True)
+            radiance = np.asarray(world.radiance_toward(v.reshape(-1, 3)), np.float64).reshape(
+                n, WORLD_TABLE_SUBSAMPLES, n, WORLD_TABLE_SUBSAMPLES, 3)
+            faces.append(radiance.mean(axis=(1, 3)).reshape(-1, 3))
+    return np.concatenate(faces).astype(np.float32)
+
+
+# --------------------------------------------------------------------------- helpers
+
+@njit(inline="always")
+def _frame(nx, ny, nz):
+    """Duff et al.'s orthonormal basis: tangent, bitangent for unit normal (nx, ny, nz)."""
+    sign = 1.0 if nz >= 0.0 else -1.0
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    return (1.0 + sign * nx * nx * a, sign * b, -sign * nx), (b, sign + ny * ny * a, -ny)
+
+
+@njit(inline="always")
+def _face_bounds(face):
+    return (-1.0 if face == 0 else 0.0), (1.0 if face == 0 else 0.5)
+
+
+@njit(inline="always")
+def _deposit(p, f, box, clamped, layer, taken):
+    """Add coverage f of an element with world bounds `box` (lo, hi) to pixel p; returns
+    the share of the pixel it takes (times W_p: its weight there).
+
+    A pixel's first layer sums unclamped: neighbouring pieces of one surface overlap and
+    leave gaps at the scale of a pixel (equal-area squares do not tile), and summing keeps
+    their energy exact over the pixels, where clamping would keep every deficit and drop
+    every excess.  An element continues that layer when its bounds touch the layer's
+    (layer[p]: lo, hi, grown by each element taken) — the next piece of a surface, or of
+    the surface meeting it at a corner; one apart from it (a wall behind a box), or an
+    exact polygon, makes the pixel `clamped`: everything after adds at most what is left
+    of 1."""
+    if not clamped[p]:
+        if taken[p] > 0.0:
+            for q in range(3):
+                slack = ADJACENT_SLACK * (box[q + 3] - box[q] + layer[p, q + 3] - layer[p, q])
+                if box[q] > layer[p, q + 3] + slack or box[q + 3] < layer[p, q] - slack:
+                    clamped[p] = True
+                    break
+            if not clamped[p]:
+                for q in range(3):
+                    layer[p, q] = min(layer[p, q], box[q])
+                    layer[p, q + 3] = max(layer[p, q + 3], box[q + 3])
+        else:
+            for q in range(6):
+                layer[p, q] = box[q]
+        if not clamped[p]:
+            taken[p] += f
+            return f
+    share = min(f, 1.0 - taken[p])
+    if share <= 0.0:
+        return 0.0
+    taken[p] += share
+    return share
+
+
+@njit(inline="always")
+def _deposit_exact(p, f, clamped, taken):
+    """Add coverage f of an exact polygon to pixel p, clamped: polygons tile their
+    surfaces, so they never need a layer's sum, and one in front of another surface (a box
+    wall before the floor it stands on, at the same depth) must hide it."""
+    clamped[p] = True
+    share = min(f, 1.0 - taken[p])
+    if share <= 0.0:
+        return 0.0
+    taken[p] += share
+    return share
+
+
+@njit(inline="always")
+def _face_coords(face, lx, ly, lz):
+    """(major, tangent, bitangent) components of a local direction on a hemicube face."""
+    if face == 0:
+        return lz, lx, ly
+    if face == 1:
+        return lx, ly, lz
+    if face == 2:
+        return -lx, -ly, lz
+    if face == 3:
+        return ly, -lx, lz
+    return -ly, lx, lz
+
+
+@njit(inline="always")
+def _splat_face(face, lx, ly, lz, solid_angle, box, above, res, face_offset, pixel_weight, clamped, layer, taken):
+    """The part of a square on one face: (weight taken, edges crossed: bit 0 a > 1, bit 1
+    a < −1, bit 2 b > 1)."""
+    dm, dt, ds = _face_coords(face, lx, ly, lz)
+    if dm <= 1e-9:
+        return 0.0, 0
+    a = dt / dm
+    b = ds / dm
+    # A square centred well inside another face cannot reach this one; projected this far
+    # off axis its linearised size would be meaningless (it blows up as 1/dm³).
+    if abs(a) > SPILL_REACH or abs(b) > SPILL_REACH:
+        return 0.0, 0
+    q = 1.0 + a * a + b * b
+    half = 0.5 * math.sqrt(solid_angle * q * math.sqrt(q))
+    b_lo = -1.0 if face == 0 else 0.0
+    if face != 0 and above and b - half < 0.0:
+        # An element wholly above the horizon (a wall's foot seen from the floor) keeps
+        # its whole square there: clipping it would drop area it does not have below.
+        b = half
+    crossed = (1 if a + half > 1.0 else 0) | (2 if a - half < -1.0 else 0) | (4 if b + half > 1.0 else 0)
+    if face == 0 and b - half < -1.0:
+        crossed |= 8
+    a0, a1 = max(a - half, -1.0), min(a + half, 1.0)
+    b0, b1 = max(b - half, b_lo), min(b + half, 1.0)
+    if a0 >= a1 or b0 >= b1:
+        return 0.0, crossed
+    pixel = 2.0 / res
+    scale = 1.0 / (pixel * pixel)
+    i0 = min(int((a0 + 1.0) / pixel), res - 1)
+    i1 = min(int((a1 + 1.0) / pixel), res - 1)
+    rows = res if face == 0 else res // 2
+    j0 = min(int((b0 - b_lo) / pixel), rows - 1)
+    j1 = min(int((b1 - b_lo) / pixel), rows - 1)
+    base = face_offset[face]
+    weight = 0.0
+    for j in range(j0, j1 + 1):
+        pb0 = b_lo + j * pixel
+        ob = min(b1, pb0 + pixel) - max(b0, pb0)
+        if ob <= 0.0:
+            continue
+        for i in range(i0, i1 + 1):
+            pa0 = -1.0 + i * pixel
+            oa = min(a1, pa0 + pixel) - max(a0, pa0)
+            if oa <= 0.0:
+                continue
+            p = base + j * res + i
+            weight += _deposit(p, oa * ob * scale, box, clamped, layer, taken) * pixel_weight[p]
+    return weight, crossed
+
+
+@njit(inline="always")
+def _splat_square(lx, ly, lz, solid_angle, box, above, res, face_offset, pixel_weight, clamped, layer, taken):
+    """Draw a square of `solid_angle` about local direction (lx, ly, lz); returns the
+    weight it takes (Σ its share of each pixel × W_p).  It is drawn on the face holding
+    its centre and on the faces across the edges it crosses, each part clipped to its
+    own face."""
+    if lz >= abs(lx) and lz >= abs(ly):
+        face = 0
+    elif abs(lx) >= abs(ly):
+        face = 1 if lx > 0.0 else 2
+    else:
+        face = 3 if ly > 0.0 else 4
+    weight, crossed = _splat_face(face, lx, ly, lz, solid_angle, box, above, res, face_offset, pixel_weight,
+                                  clamped, layer, taken)
+    if crossed == 0:
+        return weight
+    # Neighbours across the edges a > 1, a < −1, b > 1 (and b < −1 on the top face).
+    for bit in range(4):
+        if not (crossed >> bit) & 1:
+            continue
+        other = _NEIGHBOUR[face, bit]
+        if other < 0:
+            continue
+        w, _ = _splat_face(other, lx, ly, lz, solid_angle, box, above, res, face_offset, pixel_weight, clamped,
+                           layer, taken)
+        weight += w
+    return weight
+
+
+@njit(inline="always")
+def _clip_plane(src, n, nx, ny, nz, dst):
+    """Clip polygon src[:n] (local 3D) to the half-space (nx, ny, nz) · v ≥ 0 into dst."""
+    m = 0
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
+        di = nx * src[i, 0] + ny * src[i, 1] + nz * src[i, 2]
+        dj = nx * src[j, 0] + ny * src[j, 1] + nz * src[j, 2]
+        if di >= 0.0:
+            dst[m, 0], dst[m, 1], dst[m, 2] = src[i, 0], src[i, 1], src[i, 2]
+            m += 1
+        if (di >= 0.0) != (dj >= 0.0):
+            t = di / (di - dj)
+            dst[m, 0] = src[i, 0] + t * (src[j, 0] - src[i, 0])
+            dst[m, 1] = src[i, 1] + t * (src[j, 1] - src[i, 1])
+            dst[m, 2] = src[i, 2] + t * (src[j, 2] - src[i, 2])
+            m += 1
+    return m
+
+
+@njit(inline="always")
+def _clip_axis(sa, sb, n, axis, value, keep_above, da, db):
+    """Clip 2D polygon (sa, sb)[:n] to coordinate `axis` (0: a, 1: b) ≥ value (keep_above)
+    or ≤ value, into (da, db)."""
+    m = 0
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
+        vi = (sa[i] if axis == 0 else sb[i]) - value
+        vj = (sa[j] if axis == 0 else sb[j]) - value
+        if not keep_above:
+            vi, vj = -vi, -vj
+        if vi >= 0.0:
+            da[m], db[m] = sa[i], sb[i]
+            m += 1
+        if (vi >= 0.0) != (vj >= 0.0):
+            t = vi / (vi - vj)
+            da[m] = sa[i] + t * (sa[j] - sa[i])
+            db[m] = sb[i] + t * (sb[j] - sb[i])
+            m += 1
+    return m
+
+
+@njit(inline="always")
+def _area2(sa, sb, n):
+    s = 0.0
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
+        s += sa[i] * sb[j] - sa[j] * sb[i]
+    return abs(0.5 * s)
+
+
+@njit(inline="always")
+def _splat_polygon(local, n, res, face_offset, pixel_weight, clamped, taken, poly0, poly1, pa, pb, qa, qb, ra, rb,
+                   sa, sb):
+    """Draw the exact polygon local[:n] (receiver-local 3D corners); returns the weight it
+    takes."""
+    weight = 0.0
+    pixel = 2.0 / res
+    inv_pixel_area = 1.0 / (pixel * pixel)
+    for face in range(5):
+        if face == 0:
+            mx, my, mz, tx, ty, tz, sx, sy, sz = 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0
+        elif face == 1:
+            mx, my, mz, tx, ty, tz, sx, sy, sz = 1.0, 0.0, 0.0, 0.0, 1.0, 0.0, 0.0, 0.0, 1.0
+        elif face == 2:
+            mx, my, mz, tx, ty, tz, sx, sy, sz = -1.0, 0.0, 0.0, 0.0, -1.0, 0.0, 0.0, 0.0, 1.0
+        elif face == 3:
+            mx, my, mz, tx, ty, tz, sx, sy, sz = 0.0, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0
+        else:
+            mx, my, mz, tx, ty, tz, sx, sy, sz = 0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0
+        # The face's pyramid: |a| ≤ 1, b ≤ 1, and b ≥ −1 (top) or b ≥ 0 (sides).
+        m = _clip_plane(local, n, mx - tx, my - ty, mz - tz, poly0)
+        m = _clip_plane(poly0, m, mx + tx, my + ty, mz + tz, poly1)
+        m = _clip_plane(poly1, m, mx - sx, my - sy, mz - sz, poly0)
+        if face == 0:
+            m = _clip_plane(poly0, m, mx + sx, my + sy, mz + sz, poly1)
+        else:
+            m = _clip_plane(poly0, m, sx, sy, sz, poly1)
+        if m < 3:
+            continue
+        poly = poly1
+        ok = True
+        for k in range(m):
+            dm = mx * poly[k, 0] + my * poly[k, 1] + mz * poly[k, 2]
+            if dm <= 1e-12:
+                ok = False
+                break
+            pa[k] = (tx * poly[k, 0] + ty * poly[k, 1] + tz * poly[k, 2]) / dm
+            pb[k] = (sx * poly[k, 0] + sy * poly[k, 1] + sz * poly[k, 2]) / dm
+        if not ok:
+            continue
+        lo_a, hi_a, lo_b, hi_b = 1e30, -1e30, 1e30, -1e30
+        for k in range(m):
+            lo_a, hi_a = min(lo_a, pa[k]), max(hi_a, pa[k])
+            lo_b, hi_b = min(lo_b, pb[k]), max(hi_b, pb[k])
+        b_lo = -1.0 if face == 0 else 0.0
+        rows = res if face == 0 else res // 2
+        i0 = max(min(int((lo_a + 1.0) / pixel), res - 1), 0)
+        i1 = max(min(int((hi_a + 1.0) / pixel), res - 1), 0)
+        j0 = max(min(int((lo_b - b_lo) / pixel), rows - 1), 0)
+        j1 = max(min(int((hi_b - b_lo) / pixel), rows - 1), 0)
+        base = face_offset[face]
+        for i in range(i0, i1 + 1):
+            x0 = -1.0 + i * pixel
+            c = _clip_axis(pa, pb, m, 0, x0, True, qa, qb)
+            c = _clip_axis(qa, qb, c, 0, x0 + pixel, False, ra, rb)
+            if c < 3:
+                continue
+            for j in range(j0, j1 + 1):
+                y0 = b_lo + j * pixel
+                d = _clip_axis(ra, rb, c, 1, y0, True, qa, qb)
+                d = _clip_axis(qa, qb, d, 1, y0 + pixel, False, sa, sb)
+                if d < 3:
+                    continue
+                f = _area2(sa, sb, d) * inv_pixel_area
+                p = base + j * res + i
+                weight += _deposit_exact(p, f, clamped, taken) * pixel_weight[p]
+    return weight
+
+
+@njit(inline="always")
+def _node_area(mode, coeffs, node, area, wx, wy, wz):
+    """Projected area of a node toward unit direction w (from the node to the viewer)."""
+    if mode == MODE_BINS:
+        s = 0.0
+        for b in range(6):
+            d = coeffs[node, 3 * b] * wx + coeffs[node, 3 * b + 1] * wy + coeffs[node, 3 * b + 2] * wz
+            if d > 0.0:
+                s += d
+        return s
+    if mode == MODE_MEAN:
+        nx, ny, nz = coeffs[node, 0], coeffs[node, 1], coeffs[node, 2]
+        length = math.sqrt(nx * nx + ny * ny + nz * nz)
+        total = area[node]
+        if total <= 0.0:
+            return 0.0
+        t = length / total
+        disk = 0.0
+        if t > MEAN_NORMAL_FLOOR:
+            disk = max(0.0, (nx * wx + ny * wy + nz * wz) / length) * total
+        # Σ a n near zero (thin two-sided sheets, closed boxes): the mean projected area.
+        blend = min(max((t - MEAN_NORMAL_FLOOR) / (1.0 - MEAN_NORMAL_FLOOR), 0.0), 1.0)
+        return blend * disk + (1.0 - blend) * 0.25 * total
+    x, y, z = wx, wy, wz
+    s = coeffs[node, 0] * 0.282095
+    s += 0.488603 * (coeffs[node, 1] * y + coeffs[node, 2] * z + coeffs[node, 3] * x)
+    s += 1.092548 * (coeffs[node, 4] * x * y + coeffs[node, 5] * y * z + coeffs[node, 7] * x * z)
+    s += 0.315392 * coeffs[node, 6] * (3.0 * z * z - 1.0) + 0.546274 * coeffs[node, 8] * (x * x - y * y)
+    return max(s, 0.0)
+
+
+@njit(inline="always")
+def _node_radiance(mode, coeffs, colours, node, area, wx, wy, wz):
+    """RGB radiance a node sends toward unit w (from the node to the viewer)."""
+    if mode == MODE_MEAN:
+        return colours[node, 0, 0], colours[node, 0, 1], colours[node, 0, 2]
+    if mode == MODE_BINS:
+        r, g, b, total = 0.0, 0.0, 0.0, 0.0
+        for k in range(6):
+            d = coeffs[node, 3 * k] * wx + coeffs[node, 3 * k + 1] * wy + coeffs[node, 3 * k + 2] * wz
+            if d > 0.0:
+                r += d * colours[node, k, 0]
+                g += d * colours[node, k, 1]
+                b += d * colours[node, k, 2]
+                total += d
+        if total <= 0.0:
+            return 0.0, 0.0, 0.0
+        return r / total, g / total, b / total
+    a = _node_area(mode, coeffs, node, area, wx, wy, wz)
+    if a <= 1e-30:
+        return 0.0, 0.0, 0.0
+    y0, y1, y2, y3 = 0.282095, 0.488603 * wy, 0.488603 * wz, 0.488603 * wx
+    y4, y5, y7 = 1.092548 * wx * wy, 1.092548 * wy * wz, 1.092548 * wx * wz
+    y6, y8 = 0.315392 * (3.0 * wz * wz - 1.0), 0.546274 * (wx * wx - wy * wy)
+    out = np.empty(3)
+    for ch in range(3):
+        c = colours
+        p = (c[node, 0, ch] * y0 + c[node, 1, ch] * y1 + c[node, 2, ch] * y2 + c[node, 3, ch] * y3
+             + c[node, 4, ch] * y4 + c[node, 5, ch] * y5 + c[node, 6, ch] * y6 + c[node, 7, ch] * y7
+             + c[node, 8, ch] * y8)
+        out[ch] = max(p, 0.0) / a
+    return out[0], out[1], out[2]
+
+
+# --------------------------------------------------------------------------- the kernel
+
+@njit(cache=True, nogil=True)
+def render_range(start, stop, rec_pos, rec_normal, rec_geometric,
+                 first_child, child_count, node_start, node_count, centroid, radius, node_area, coeffs, mode,
+                 box_lo, box_hi, s_pos, s_normal, s_area, s_radius, poly_offsets, poly_vertices,
+                 res, face_offset, pixel_direction, pixel_weight,
+                 max_solid_angle, near_solid_angle, near_radii, ao_distance,
+                 colours, surfel_radiance, world_radiance, world_size, record,
+                 out_light, out_world, out_covered):
+    """Render receivers [start, stop) (see the module doc).
+
+    rec_pos, rec_normal, rec_geometric: (k, 3) float32 receiver points, shading and
+    geometric normals.  Tree arrays as core.pbgi_tree.SurfelTree (s_* its surfel copies).
+    Buffer: res, face_offset, pixel_direction, pixel_weight (MicroBuffer).
+    ao_distance: AO mode when finite (only elements nearer than it are drawn, nothing is
+    shaded); np.inf renders everything.
+    colours (m, C, 3) float32 node radiance (core.pbgi_tree.node_radiance) and
+    surfel_radiance (n, 3) float32 in tree order, or empty arrays: no shading.
+    world_radiance (6·world_size², 3) float32 (world_table), or empty: black world.
+    record: keep what each receiver saw.
+    Outputs for rows [start, stop): out_light (k, 3) float64 Σ w L, out_world (k, 3)
+    float64 the world's E through uncovered pixels, out_covered (k,) float64 Σ W_p c_p.
+    Returns (counts (stop − start,) int64, ids (e,) int32, weights (e,) float32): per
+    receiver in order, the elements it saw (id < m: node, else m + tree surfel index) with
+    weight > 0; empty unless record.
+    """
+    m_nodes = first_child.shape[0]
+    pixels = pixel_weight.shape[0]
+    clamped = np.zeros(pixels, np.bool_)
+    layer = np.zeros((pixels, 6))
+    element_box = np.empty(6)
+    taken = np.zeros(pixels)
+    stack = np.empty(4096, np.int64)
+    cap = 1024
+    cut_id = np.empty(cap, np.int64)
+    cut_depth = np.empty(cap)
+    cut_dir = np.empty((cap, 3))
+    cut_omega = np.empty(cap)
+    cut_above = np.empty(cap, np.bool_)
+    cut_radius = np.empty(cap)
+    order_buffer = np.empty(cap, np.int64)
+    bucket_count = np.zeros(SORT_BUCKETS + 1, np.int64)
+    local = np.empty((16, 3))
+    poly0 = np.empty((32, 3))
+    poly1 = np.empty((32, 3))
+    pa = np.empty(32)
+    pb = np.empty(32)
+    qa = np.empty(32)
+    qb = np.empty(32)
+    ra = np.empty(32)
+    rb = np.empty(32)
+    sa = np.empty(32)
+    sb = np.empty(32)
+    count_cap = 1 << 16 if record else 0
+    rec_ids = np.empty(count_cap, np.int32)
+    rec_w = np.empty(count_cap, np.float32)
+    counts = np.zeros(stop - start, np.int64)
+    filled = 0
+    shade = colours.shape[0] > 0
+    has_world = world_radiance.shape[0] > 0
+    ao = ao_distance < np.inf
+    for r in range(start, stop):
+        px, py, pz = np.float64(rec_pos[r, 0]), np.float64(rec_pos[r, 1]), np.float64(rec_pos[r, 2])
+        nx, ny, nz = np.float64(rec_normal[r, 0]), np.float64(rec_normal[r, 1]), np.float64(rec_normal[r, 2])
+        (tx, ty, tz), (bx, by, bz) = _frame(nx, ny, nz)
+        # How far off its own surfel's plane rounding can put the receiver (float32 points).
+        plane_slack = PLANE_SLACK_ULPS * 2.0 ** -23 * max(abs(px), abs(py), abs(pz), 1.0 / 32.0)
+        clamped[:] = False
+        taken[:] = 0.0
+        # Directions below the geometric plane of a tilted shading normal are blocked.
+        gx, gy, gz = rec_geometric[r, 0], rec_geometric[r, 1], rec_geometric[r, 2]
+        if nx * gx + ny * gy + nz * gz < FLAT_COSINE:
+            for p in range(pixels):
+                dx, dy, dz = pixel_direction[p, 0], pixel_direction[p, 1], pixel_direction[p, 2]
+                wx = tx * dx + bx * dy + nx * dz
+                wy = ty * dx + by * dy + ny * dz
+                wz = tz * dx + bz * dy + nz * dz
+                if wx * gx + wy * gy + wz * gz <= 0.0:
+                    clamped[p] = True
+                    taken[p] = 1.0
+        # 1. The cut.
+        cut = 0
+        top = 0
+        stack[top] = 0
+        top = 1 if m_nodes > 0 else 0
+        while top > 0:
+            top -= 1
+            node = stack[top]
+            cx = centroid[node, 0] - px
+            cy = centroid[node, 1] - py
+            cz = centroid[node, 2] - pz
+            rad = np.float64(radius[node])
+            height = cx * nx + cy * ny + cz * nz
+            if height < -rad:
+                continue
+            dist2 = cx * cx + cy * cy + cz * cz
+            if ao and dist2 > (ao_distance + rad) * (ao_distance + rad):
+                continue
+            whole = (dist2 > OPEN_NODE_RADII * OPEN_NODE_RADII * rad * rad
+                     and math.pi * rad * rad < max_solid_angle * dist2)
+            if whole and ao and (rad >= ao_distance or dist2 > (ao_distance - rad) * (ao_distance - rad)):
+                whole = False  # straddles the AO distance: resolve its surfels
+            if whole:
+                dist = math.sqrt(dist2)
+                inv = 1.0 / dist
+                wx, wy, wz = -cx * inv, -cy * inv, -cz * inv
+                solid = _node_area(mode, coeffs, node, node_area, wx, wy, wz) / dist2
+                if solid > 0.0:
+                    if cut == cap:
+                        cap *= 2
+                        cut_id = _grow_i(cut_id, cap)
+                        cut_depth = _grow_f(cut_depth, cap)
+                        cut_dir = _grow_f2(cut_dir, cap)
+                        cut_omega = _grow_f(cut_omega, cap)
+                        cut_above = _grow_b(cut_above, cap)
+                        cut_radius = _grow_f(cut_radius, cap)
+                    cut_id[cut] = node
+                    cut_radius[cut] = rad
+                    # The lowest corner of the node's box above the receiver's plane.
+                    low = 0.0
+                    for q in range(3):
+                        n_q = nx if q == 0 else (ny if q == 1 else nz)
+                        p_q = px if q == 0 else (py if q == 1 else pz)
+                        low += (0.5 * (box_lo[node, q] + box_hi[node, q]) - p_q) * n_q
+                        low -= 0.5 * (box_hi[node, q] - box_lo[node, q]) * abs(n_q)
+                    cut_above[cut] = low >= -plane_slack
+                    cut_depth[cut] = dist
+                    cut_dir[cut, 0] = (cx * tx + cy * ty + cz * tz) * inv
+                    cut_dir[cut, 1] = (cx * bx + cy * by + cz * bz) * inv
+                    cut_dir[cut, 2] = height * inv
+                    cut_omega[cut] = solid
+                    cut += 1
+                continue
+            if first_child[node] >= 0:
+                if top + child_count[node] > stack.shape[0]:
+                    stack = _grow_i(stack, 2 * stack.shape[0] + child_count[node])
+                for c in range(first_child[node], first_child[node] + child_count[node]):
+                    stack[top] = c
+                    top += 1
+                continue
+            for i in range(node_start[node], node_start[node] + node_count[node]):
+                vx = s_pos[i, 0] - px
+                vy = s_pos[i, 1] - py
+                vz = s_pos[i, 2] - pz
+                d2 = vx * vx + vy * vy + vz * vz
+                d = math.sqrt(d2)
+                if d <= 0.0:
+                    continue
+                facing = -(s_normal[i, 0] * vx + s_normal[i, 1] * vy + s_normal[i, 2] * vz)
+                sr = np.float64(s_radius[i])
+                if facing <= EDGE_ON_SINE * max(d, sr) + plane_slack:
+                    continue
+                h = vx * nx + vy * ny + vz * nz
+                if h < -sr:
+                    continue
+                if ao and d > ao_distance:
+                    continue
+                solid = s_area[i] * facing / (d2 * d)
+                near = solid > near_solid_angle or d < near_radii * sr
+                if cut == cap:
+                    cap *= 2
+                    cut_id = _grow_i(cut_id, cap)
+                    cut_depth = _grow_f(cut_depth, cap)
+                    cut_dir = _grow_f2(cut_dir, cap)
+                    cut_omega = _grow_f(cut_omega, cap)
+                    cut_above = _grow_b(cut_above, cap)
+                    cut_radius = _grow_f(cut_radius, cap)
+                inv = 1.0 / d
+                cut_id[cut] = m_nodes + i
+                above = h >= sr
+                if not above and not near:
+                    low = np.inf
+                    for q in range(poly_offsets[i], poly_offsets[i + 1]):
+                        low = min(low, (poly_vertices[q, 0] - px) * nx + (poly_vertices[q, 1] - py) * ny
+                                  + (poly_vertices[q, 2] - pz) * nz)
+                    above = low >= -plane_slack
+                cut_above[cut] = above
+                cut_depth[cut] = d
+                cut_dir[cut, 0] = (vx * tx + vy * ty + vz * tz) * inv
+                cut_dir[cut, 1] = (vx * bx + vy * by + vz * bz) * inv
+                cut_dir[cut, 2] = h * inv
+                cut_radius[cut] = sr
+                # A negative solid angle marks a polygon.
+                cut_omega[cut] = -1.0 if near else solid
+                cut += 1
+        # 2. Front to back.
+        if cut > order_buffer.shape[0]:
+            order_buffer = np.empty(2 * cut, np.int64)
+        order = order_buffer
+        _depth_order(cut_depth, cut, bucket_count, order)
+        light_r, light_g, light_b = 0.0, 0.0, 0.0
+        saw = 0
+        for e in range(cut):
+            k = order[e]
+            element = cut_id[k]
+            if cut_omega[k] >= 0.0:
+                if element < m_nodes:
+                    for q in range(3):
+                        element_box[q] = box_lo[element, q]
+                        element_box[q + 3] = box_hi[element, q]
+                else:
+                    i = element - m_nodes
+                    for q in range(3):
+                        element_box[q] = s_pos[i, q] - s_radius[i]
+                        element_box[q + 3] = s_pos[i, q] + s_radius[i]
+                w = _splat_square(cut_dir[k, 0], cut_dir[k, 1], cut_dir[k, 2], cut_omega[k], element_box,
+                                  cut_above[k], res, face_offset, pixel_weight, clamped, layer, taken)
+            else:
+                i = element - m_nodes
+                n = poly_offsets[i + 1] - poly_offsets[i]
+                for q in range(n):
+                    vx = poly_vertices[poly_offsets[i] + q, 0] - px
+                    vy = poly_vertices[poly_offsets[i] + q, 1] - py
+                    vz = poly_vertices[poly_offsets[i] + q, 2] - pz
+                    local[q, 0] = vx * tx + vy * ty + vz * tz
+                    local[q, 1] = vx * bx + vy * by + vz * bz
+                    local[q, 2] = vx * nx + vy * ny + vz * nz
+                w = _splat_polygon(local, n, res, face_offset, pixel_weight, clamped, taken, poly0, poly1, pa, pb, qa,
+                                   qb, ra, rb, sa, sb)
+            if w <= 0.0:
+                continue
+            if shade:
+                if element < m_nodes:
+                    # Direction from the node toward the receiver, in world space.
+                    ux = -(cut_dir[k, 0] * tx + cut_dir[k, 1] * bx + cut_dir[k, 2] * nx)
+                    uy = -(cut_dir[k, 0] * ty + cut_dir[k, 1] * by + cut_dir[k, 2] * ny)
+                    uz = -(cut_dir[k, 0] * tz + cut_dir[k, 1] * bz + cut_dir[k, 2] * nz)
+                    cr, cg, cb = _node_radiance(mode, coeffs, colours, element, node_area, ux, uy, uz)
+                    light_r += w * cr
+                    light_g += w * cg
+                    light_b += w * cb
+                else:
+                    i = element - m_nodes
+                    light_r += w * surfel_radiance[i, 0]
+                    light_g += w * surfel_radiance[i, 1]
+                    light_b += w * surfel_radiance[i, 2]
+            if record:
+                if filled == rec_ids.shape[0]:
+                    rec_ids = _grow_i32(rec_ids, 2 * filled)
+                    rec_w = _grow_f32(rec_w, 2 * filled)
+                rec_ids[filled] = element
+                rec_w[filled] = w
+                filled += 1
+                saw += 1
+        counts[r - start] = saw
+        covered = 0.0
+        open_sum = 0.0
+        for p in range(pixels):
+            covered += taken[p] * pixel_weight[p]
+            open_sum += max(0.0, 1.0 - taken[p]) * pixel_weight[p]
+        wr, wg, wb = 0.0, 0.0, 0.0
+        if has_world and open_sum > 0.0:
+            # Pixels short of a layer's coverage and pixels over it balance out within a
+            # surface; the world gets what the whole hemicube leaves open.
+            scale = max(0.0, math.pi - covered) / open_sum
+            for p in range(pixels):
+                if taken[p] < 1.0:
+                    dx, dy, dz = pixel_direction[p, 0], pixel_direction[p, 1], pixel_direction[p, 2]
+                    wx = tx * dx + bx * dy + nx * dz
+                    wy = ty * dx + by * dy + ny * dz
+                    wz = tz * dx + bz * dy + nz * dz
+                    t = _world_texel(wx, wy, wz, world_size)
+                    open_weight = scale * (1.0 - taken[p]) * pixel_weight[p]
+                    wr += open_weight * world_radiance[t, 0]
+                    wg += open_weight * world_radiance[t, 1]
+                    wb += open_weight * world_radiance[t, 2]
+        out_covered[r] = covered
+        out_light[r, 0], out_light[r, 1], out_light[r, 2] = light_r, light_g, light_b
+        out_world[r, 0], out_world[r, 1], out_world[r, 2] = wr, wg, wb
+    return counts, rec_ids[:filled].copy(), rec_w[:filled].copy()
+
+
+@njit(inline="always")
+def _depth_order(depth, n, count, order):
+    """order[:n] = indices of depth[:n] nearest first: a counting sort on log depth in
+    SORT_BUCKETS buckets over this range (ties keep traversal order, so it is
+    deterministic), linear in n where a comparison sort costs several times more."""
+    if n == 0:
+        return
+    lo, hi = 1e300, -1e300
+    for i in range(n):
+        v = math.log(max(depth[i], 1e-30))
+        lo = min(lo, v)
+        hi = max(hi, v)
+    scale = (SORT_BUCKETS - 1) / (hi - lo) if hi > lo else 0.0
+    count[:] = 0
+    for i in range(n):
+        k = int((math.log(max(depth[i], 1e-30)) - lo) * scale)
+        count[k + 1] += 1
+    for k in range(SORT_BUCKETS):
+        count[k + 1] += count[k]
+    for i in range(n):
+        k = int((math.log(max(depth[i], 1e-30)) - lo) * scale)
+        order[count[k]] = i
+        count[k] += 1
+
+
+@njit(inline="always")
+def _world_texel(x, y, z, size):
+    """Texel of world_table's cube map holding direction (x, y, z)."""
+    ax, ay, az = abs(x), abs(y), abs(z)
+    if ax >= ay and ax >= az:
+        face, major, u, v = (0 if x >= 0.0 else 1), ax, y, z
+    elif ay >= az:
+        face, major, u, v = (2 if y >= 0.0 else 3), ay, z, x
+    else:
+        face, major, u, v = (4 if z >= 0.0 else 5), az, x, y
+    i = min(int((u / major + 1.0) * 0.5 * size), size - 1)
+    j = min(int((v / major + 1.0) * 0.5 * size), size - 1)
+    return face * size * size + i * size + j
+
+
+@njit(cache=True)
+def _grow_i(a, size):
+    out = np.empty(size, a.dtype)
+    out[:a.shape[0]] = a
+    return out
+
+
+@njit(cache=True)
+def _grow_i32(a, size):
+    out = np.empty(size, np.int32)
+    out[:a.shape[0]] = a
+    return out
+
+
+@njit(cache=True)
+def _grow_f32(a, size):
+    out = np.empty(size, np.float32)
+    out[:a.shape[0]] = a
+    return out
+
+
+@njit(cache=True)
+def _grow_b(a, size):
+    out = np.empty(size, np.bool_)
+    out[:a.shape[0]] = a
+    return out
+
+
+@njit(cache=True)
+def _grow_f(a, size):
+    out = np.empty(size)
+    out[:a.shape[0]] = a
+    return out
+
+
+@njit(cache=True)
+def _grow_f2(a, size):
+    out = np.empty((size, 3))
+    out[:a.shape[0]] = a
+    return out
+
+
+@njit(cache=True, nogil=True)
+def reread_range(start, stop, offsets, ids, weights, rec_pos, centroid, coeffs, node_area, mode, colours,
+                 surfel_radiance, out_light):
+    """E = Σ w L per receiver [start, stop) from recorded elements (offsets (k + 1,) int64
+    into ids (e,) int32 / weights (e,) float32), with this bounce's node colours and surfel
+    radiance (tree order): out_light (k, 3) float64."""
+    m_nodes = centroid.shape[0]
+    for r in range(start, stop):
+        lr, lg, lb = 0.0, 0.0, 0.0
+        px, py, pz = np.float64(rec_pos[r, 0]), np.float64(rec_pos[r, 1]), np.float64(rec_pos[r, 2])
+        for e in range(offsets[r], offsets[r + 1]):
+            element = ids[e]
+            w = np.float64(weights[e])
+            if element < m_nodes:
+                if mode == MODE_MEAN:
+                    lr += w * colours[element, 0, 0]
+                    lg += w * colours[element, 0, 1]
+                    lb += w * colours[element, 0, 2]
+                    continue
+                ux = px - centroid[element, 0]
+                uy = py - centroid[element, 1]
+                uz = pz - centroid[element, 2]
+                inv = 1.0 / math.sqrt(ux * ux + uy * uy + uz * uz)
+                ux, uy, uz = ux * inv, uy * inv, uz * inv
+                cr, cg, cb = _node_radiance(mode, coeffs, colours, element, node_area, ux, uy, uz)
+                lr += w * cr
+                lg += w * cg
+                lb += w * cb
+            else:
+                i = element - m_nodes
+                lr += w * surfel_radiance[i, 0]
+                lg += w * surfel_radiance[i, 1]
+                lb += w * surfel_radiance[i, 2]
+        out_light[r, 0], out_light[r, 1], out_light[r, 2] = lr, lg, lb

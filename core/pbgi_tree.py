@@ -1,0 +1,373 @@
+"""Point-based GI, the hierarchy: an octree of surfel clusters, built once per cloud.
+
+Surfels are sorted along a Morton curve of their centroids inside a cube around the
+cloud (the root bound forced to a cube, so cells at one depth have one size); a node is a
+contiguous range of that order, split by the next octal digit of the codes until it holds
+at most `leaf_size` surfels.  Nodes with a single child are skipped, so every inner node
+has 2–8 children.  `bits_per_level=1` builds the binary radix tree over the same codes.
+
+Per node, from its surfels (area-weighted): centroid, total area, a bounding sphere about
+the centroid, and a directional description of how much area it shows toward a direction
+ω (from the node toward a viewer) and how bright that area is.  Three descriptions:
+
+* 'mean' (a single disk): total area A, mean normal n̄ = Σ a n / |Σ a n|; shows
+  A · max(0, n̄ · ω).  Exact for flat clusters, too large for a box's edge seen along one
+  face, undefined where Σ a n vanishes (thin two-sided sheets, a closed box): there the
+  node shows A / 4 (the mean projected area of a closed surface, Cauchy's formula) from
+  every side, blended in as |Σ a n| / A falls.  Colour: the area-weighted mean radiance.
+* 'sh': spherical harmonics (3 bands, 9 coefficients) of the projected area
+  Σ a max(0, n · ω) and of the power Σ a L max(0, n · ω).  Smooth in ω but off by up to
+  6 % for a flat cluster head on and showing ~6 % of its area from behind (the truncated
+  clamped cosine).
+* 'bins' (the default): surfels binned by their normal's dominant axis (±x, ±y, ±z), a
+  vector Σ a n and a mean radiance per bin; shows Σ_b max(0, N_b · ω) and radiates
+  Σ_b max(0, N_b · ω) L_b.  Exact wherever each bin is flat (rooms, boxes, their edges), a
+  lower bound of the true area otherwise, never undefined.
+
+Radiance is aggregated per bounce by `node_radiance` without rebuilding anything.
+docs/pbgi.md has the measurements that chose these.
+"""
+
+from dataclasses import dataclass
+
+import numpy as np
+from numba import njit
+
+MODES = ("mean", "sh", "bins")
+MODE_MEAN, MODE_SH, MODE_BINS = 0, 1, 2
+COEFFICIENTS = {MODE_MEAN: 3, MODE_SH: 9, MODE_BINS: 18}
+COLOURS = {MODE_MEAN: 1, MODE_SH: 9, MODE_BINS: 6}
+DEFAULT_MODE = "bins"
+DEFAULT_LEAF_SIZE = 8
+MORTON_BITS = 63
+# Clamped-cosine lobe in SH, band by band (Funk–Hecke): π, 2π/3, π/4.
+SH_BAND_SCALE = (np.pi, 2.0 * np.pi / 3.0, np.pi / 4.0)
+# 'mean': below this |Σ a n| / A the node's normal is meaningless and it shows A/4 from
+# every side (blended linearly above it up to 1).
+MEAN_NORMAL_FLOOR = 1e-3
+
+
+@dataclass
+class SurfelTree:
+    """Octree (or binary tree) over a SurfelCloud's surfels, in tree order.
+
+    order: (n,) int64 cloud index of the surfel at each tree position; the surfel arrays
+        below are the cloud's in that order (positions, normals (n, 3) float32, areas, radii
+        (n,) float32, polygon_offsets (n + 1,) int64 and polygon_vertices (V, 3) float32).
+    first_child, child_count: (m,) int32 (first_child −1: a leaf); start, count: (m,) int32
+        range of tree-ordered surfels; node 0 is the root and children follow parents.
+    centroid: (m, 3) float32 area-weighted; radius: (m,) float32 bounding sphere about it;
+    area: (m,) float32; area_coeffs: (m, K) float32 (COEFFICIENTS[mode]).
+    mode: MODE_MEAN / MODE_SH / MODE_BINS.
+    cluster_areas: (n,) float32 the surfels' areas as their clusters count them (0: hidden).
+    box_lo, box_hi: (m, 3) float32 tight bounds of each node's polygons.
+    """
+
+    order: np.ndarray
+    positions: np.ndarray
+    normals: np.ndarray
+    areas: np.ndarray
+    radii: np.ndarray
+    polygon_offsets: np.ndarray
+    polygon_vertices: np.ndarray
+    first_child: np.ndarray
+    child_count: np.ndarray
+    start: np.ndarray
+    count: np.ndarray
+    centroid: np.ndarray
+    radius: np.ndarray
+    area: np.ndarray
+    area_coeffs: np.ndarray
+    mode: int
+    cluster_areas: np.ndarray = None
+    box_lo: np.ndarray = None
+    box_hi: np.ndarray = None
+
+    @property
+    def node_count(self) -> int:
+        return len(self.first_child)
+
+    @property
+    def nbytes(self) -> int:
+        """Bytes of the tree's own arrays and its reordered surfel copy, and of one bounce's
+        node radiance (node_radiance)."""
+        own = sum(getattr(self, f).nbytes for f in ("order", "positions", "normals", "areas", "radii",
+                                                    "polygon_offsets", "polygon_vertices", "first_child",
+                                                    "child_count", "start", "count", "centroid", "radius", "area",
+                                                    "area_coeffs", "cluster_areas", "box_lo", "box_hi"))
+        return own + self.node_count * COLOURS[self.mode] * 3 * 4
+
+
+def build_tree(cloud, mode: str = DEFAULT_MODE, leaf_size: int = DEFAULT_LEAF_SIZE, bits_per_level: int = 3,
+               hidden=None):
+    """The SurfelTree of a core.pbgi_points.SurfelCloud.
+
+    hidden: (n,) bool surfels no viewer sees from afar (under another object): they stay
+    leaves, drawn when a receiver is near, but add nothing to their clusters."""
+    if mode not in MODES:
+        raise ValueError(f"unknown PBGI cluster mode '{mode}' (choose from {', '.join(MODES)})")
+    mode_id = MODES.index(mode)
+    n = cloud.count
+    positions = cloud.positions.astype(np.float64)
+    if n:
+        lo, hi = positions.min(axis=0), positions.max(axis=0)
+        side = float((hi - lo).max()) or 1.0
+        lo = 0.5 * (lo + hi) - 0.5 * side * 1.0001
+        scale = (1 << 21) / (side * 1.0001)
+        cells = np.clip(((positions - lo) * scale).astype(np.int64), 0, (1 << 21) - 1)
+        codes = _morton(cells)
+        # Ties (back-to-back twins) broken by index: the order is the same on every run.
+        order = np.lexsort((np.arange(n), codes))
+        codes = codes[order]
+    else:
+        order = np.zeros(0, np.int64)
+        codes = np.zeros(0, np.uint64)
+    first_child, child_count, start, count = _build_nodes(codes, int(leaf_size), int(bits_per_level))
+    offsets = cloud.polygon_offsets
+    corner_count = np.diff(offsets)[order]
+    new_offsets = np.concatenate([[0], np.cumsum(corner_count)]).astype(np.int64)
+    gather = (np.repeat(offsets[:-1][order] - new_offsets[:-1], corner_count) + np.arange(new_offsets[-1]))
+    visible_area = cloud.areas if hidden is None else np.where(hidden, np.float32(0.0), cloud.areas)
+    tree = SurfelTree(
+        order=order, positions=cloud.positions[order], normals=cloud.normals[order], areas=cloud.areas[order],
+        radii=cloud.radii[order], polygon_offsets=new_offsets, polygon_vertices=cloud.polygon_vertices[gather],
+        first_child=first_child, child_count=child_count, start=start, count=count,
+        centroid=np.zeros((len(start), 3), np.float32), radius=np.zeros(len(start), np.float32),
+        area=np.zeros(len(start), np.float32), area_coeffs=np.zeros((len(start), COEFFICIENTS[mode_id]), np.float32),
+        mode=mode_id, cluster_areas=np.ascontiguousarray(visible_area[order]),
+        box_lo=np.zeros((len(start), 3), np.float32), box_hi=np.zeros((len(start), 3), np.float32))
+    _node_geometry(tree.first_child, tree.child_count, tree.start, tree.count, tree.positions, tree.normals,
+                   tree.cluster_areas, tree.radii, mode_id, tree.centroid, tree.radius, tree.area, tree.area_coeffs)
+    _node_boxes(tree.first_child, tree.child_count, tree.start, tree.count, tree.polygon_offsets,
+                tree.polygon_vertices, tree.box_lo, tree.box_hi)
+    return tree
+
+
+def node_radiance(tree: SurfelTree, surfel_radiance):
+    """(m, C, 3) float32 radiance description per node for one bounce (C = COLOURS[mode]):
+    'mean' the area-weighted mean, 'bins' the mean per normal bin, 'sh' power coefficients.
+
+    surfel_radiance: (n, 3) float32 per surfel in *cloud* order (SurfelCloud.radiance)."""
+    radiance = np.ascontiguousarray(np.asarray(surfel_radiance, np.float32)[tree.order])
+    out = np.zeros((tree.node_count, COLOURS[tree.mode], 3), np.float32)
+    _node_colours(tree.first_child, tree.child_count, tree.start, tree.count, tree.normals, tree.cluster_areas,
+                  radiance, tree.mode, out)
+    return out
+
+
+def tree_surfel_radiance(tree: SurfelTree, surfel_radiance):
+    """(n, 3) float32 surfel radiance in tree order."""
+    return np.ascontiguousarray(np.asarray(surfel_radiance, np.float32)[tree.order])
+
+
+# --------------------------------------------------------------------------- kernels
+
+def _morton(cells):
+    """(n,) uint64 Morton codes of (n, 3) int64 cells < 2^21."""
+    codes = np.zeros(len(cells), np.uint64)
+    for axis in range(3):
+        v = cells[:, axis].astype(np.uint64)
+        v = (v | (v << np.uint64(32))) & np.uint64(0x1F00000000FFFF)
+        v = (v | (v << np.uint64(16))) & np.uint64(0x1F0000FF0000FF)
+        v = (v | (v << np.uint64(8))) & np.uint64(0x100F00F00F00F00F)
+        v = (v | (v << np.uint64(4))) & np.uint64(0x10C30C30C30C30C3)
+        v = (v | (v << np.uint64(2))) & np.uint64(0x1249249249249249)
+        codes |= v << np.uint64(2 - axis)
+    return codes
+
+
+@njit(cache=True)
+def _build_nodes(codes, leaf_size, bits):
+    """Nodes breadth first (children contiguous, after their parent) over sorted codes."""
+    n = codes.shape[0]
+    cap = 2 * n + 1
+    first_child = np.full(cap, -1, np.int32)
+    child_count = np.zeros(cap, np.int32)
+    start = np.zeros(cap, np.int32)
+    count = np.zeros(cap, np.int32)
+    level = np.zeros(cap, np.int32)
+    levels = (MORTON_BITS + bits - 1) // bits
+    mask = np.uint64((1 << bits) - 1)
+    start[0], count[0], level[0] = 0, n, 0
+    nodes = 1
+    head = 0
+    while head < nodes:
+        s, c, lv = start[head], count[head], level[head]
+        if c > leaf_size:
+            # Descend until the range splits (single-child levels are skipped).
+            while lv < levels:
+                shift = np.uint64(max(MORTON_BITS - (lv + 1) * bits, 0))
+                if ((codes[s] >> shift) & mask) != ((codes[s + c - 1] >> shift) & mask):
+                    break
+                lv += 1
+            if lv < levels:
+                shift = np.uint64(max(MORTON_BITS - (lv + 1) * bits, 0))
+                first_child[head] = nodes
+                i = s
+                while i < s + c:
+                    digit = (codes[i] >> shift) & mask
+                    j = i + 1
+                    while j < s + c and ((codes[j] >> shift) & mask) == digit:
+                        j += 1
+                    start[nodes], count[nodes], level[nodes] = i, j - i, lv + 1
+                    nodes += 1
+                    i = j
+                child_count[head] = nodes - first_child[head]
+        head += 1
+    return first_child[:nodes].copy(), child_count[:nodes].copy(), start[:nodes].copy(), count[:nodes].copy()
+
+
+@njit(cache=True)
+def _sh9(x, y, z, out):
+    out[0] = 0.282095
+    out[1] = 0.488603 * y
+    out[2] = 0.488603 * z
+    out[3] = 0.488603 * x
+    out[4] = 1.092548 * x * y
+    out[5] = 1.092548 * y * z
+    out[6] = 0.315392 * (3.0 * z * z - 1.0)
+    out[7] = 1.092548 * x * z
+    out[8] = 0.546274 * (x * x - y * y)
+
+
+@njit(cache=True)
+def _normal_bin(x, y, z):
+    ax, ay, az = abs(x), abs(y), abs(z)
+    if ax >= ay and ax >= az:
+        return 0 if x >= 0.0 else 1
+    if ay >= az:
+        return 2 if y >= 0.0 else 3
+    return 4 if z >= 0.0 else 5
+
+
+@njit(cache=True)
+def _surfel_coeffs(x, y, z, a, mode, basis, out):
+    """Directional area description of one surfel (area a, normal (x, y, z)) added to out."""
+    if mode == MODE_MEAN:
+        out[0] += a * x
+        out[1] += a * y
+        out[2] += a * z
+    elif mode == MODE_SH:
+        _sh9(x, y, z, basis)
+        for k in range(9):
+            scale = np.pi if k == 0 else (2.0 * np.pi / 3.0 if k < 4 else np.pi / 4.0)
+            out[k] += a * scale * basis[k]
+    else:
+        b = _normal_bin(x, y, z)
+        out[3 * b] += a * x
+        out[3 * b + 1] += a * y
+        out[3 * b + 2] += a * z
+
+
+@njit(cache=True)
+def _node_geometry(first_child, child_count, start, count, positions, normals, areas, radii, mode, centroid, radius,
+                   area, coeffs):
+    m = first_child.shape[0]
+    basis = np.empty(9)
+    k_count = coeffs.shape[1]
+    acc = np.zeros(k_count)
+    for node in range(m - 1, -1, -1):
+        cx, cy, cz, total = 0.0, 0.0, 0.0, 0.0
+        acc[:] = 0.0
+        if first_child[node] < 0:
+            for i in range(start[node], start[node] + count[node]):
+                a = np.float64(areas[i])
+                cx += a * positions[i, 0]
+                cy += a * positions[i, 1]
+                cz += a * positions[i, 2]
+                total += a
+                _surfel_coeffs(np.float64(normals[i, 0]), np.float64(normals[i, 1]), np.float64(normals[i, 2]), a,
+                               mode, basis, acc)
+        else:
+            for c in range(first_child[node], first_child[node] + child_count[node]):
+                a = np.float64(area[c])
+                cx += a * centroid[c, 0]
+                cy += a * centroid[c, 1]
+                cz += a * centroid[c, 2]
+                total += a
+                for k in range(k_count):
+                    acc[k] += coeffs[c, k]
+        inv = 1.0 / total if total > 0.0 else 0.0
+        cx, cy, cz = cx * inv, cy * inv, cz * inv
+        if total <= 0.0:
+            # Only hidden surfels: the node shows nothing; its sphere still bounds them.
+            cx, cy, cz = 0.0, 0.0, 0.0
+            for i in range(start[node], start[node] + count[node]):
+                cx += positions[i, 0] / count[node]
+                cy += positions[i, 1] / count[node]
+                cz += positions[i, 2] / count[node]
+        centroid[node, 0], centroid[node, 1], centroid[node, 2] = cx, cy, cz
+        area[node] = total
+        for k in range(k_count):
+            coeffs[node, k] = acc[k]
+        r = 0.0
+        if first_child[node] < 0:
+            for i in range(start[node], start[node] + count[node]):
+                d = np.sqrt((positions[i, 0] - cx) ** 2 + (positions[i, 1] - cy) ** 2 + (positions[i, 2] - cz) ** 2)
+                r = max(r, d + radii[i])
+        else:
+            for c in range(first_child[node], first_child[node] + child_count[node]):
+                d = np.sqrt((centroid[c, 0] - cx) ** 2 + (centroid[c, 1] - cy) ** 2 + (centroid[c, 2] - cz) ** 2)
+                r = max(r, d + radius[c])
+        radius[node] = r
+
+
+@njit(cache=True)
+def _node_boxes(first_child, child_count, start, count, offsets, vertices, lo, hi):
+    for node in range(first_child.shape[0] - 1, -1, -1):
+        for d in range(3):
+            lo[node, d] = np.inf
+            hi[node, d] = -np.inf
+        if first_child[node] < 0:
+            for v in range(offsets[start[node]], offsets[start[node] + count[node]]):
+                for d in range(3):
+                    lo[node, d] = min(lo[node, d], vertices[v, d])
+                    hi[node, d] = max(hi[node, d], vertices[v, d])
+        else:
+            for c in range(first_child[node], first_child[node] + child_count[node]):
+                for d in range(3):
+                    lo[node, d] = min(lo[node, d], lo[c, d])
+                    hi[node, d] = max(hi[node, d], hi[c, d])
+
+
+@njit(cache=True)
+def _node_colours(first_child, child_count, start, count, normals, areas, radiance, mode, out):
+    """Per node: 'mean' Σ a L / Σ a; 'bins' per bin Σ a L / Σ a; 'sh' Σ a L clamped-cosine SH."""
+    m = first_child.shape[0]
+    colours = out.shape[1]
+    basis = np.empty(9)
+    weight = np.zeros((m, colours))
+    for node in range(m - 1, -1, -1):
+        if first_child[node] < 0:
+            for i in range(start[node], start[node] + count[node]):
+                a = np.float64(areas[i])
+                if mode == MODE_MEAN:
+                    weight[node, 0] += a
+                    for ch in range(3):
+                        out[node, 0, ch] += a * radiance[i, ch]
+                elif mode == MODE_BINS:
+                    b = _normal_bin(normals[i, 0], normals[i, 1], normals[i, 2])
+                    weight[node, b] += a
+                    for ch in range(3):
+                        out[node, b, ch] += a * radiance[i, ch]
+                else:
+                    _sh9(np.float64(normals[i, 0]), np.float64(normals[i, 1]), np.float64(normals[i, 2]), basis)
+                    for k in range(9):
+                        scale = np.pi if k == 0 else (2.0 * np.pi / 3.0 if k < 4 else np.pi / 4.0)
+                        for ch in range(3):
+                            out[node, k, ch] += a * scale * basis[k] * radiance[i, ch]
+        else:
+            for c in range(first_child[node], first_child[node] + child_count[node]):
+                for k in range(colours):
+                    if mode != MODE_SH:
+                        weight[node, k] += weight[c, k]
+                        for ch in range(3):
+                            out[node, k, ch] += weight[c, k] * out[c, k, ch]
+                    else:
+                        for ch in range(3):
+                            out[node, k, ch] += out[c, k, ch]
+        if mode != MODE_SH:
+            for k in range(colours):
+                inv = 1.0 / weight[node, k] if weight[node, k] > 0.0 else 0.0
+                for ch in range(3):
+                    out[node, k, ch] *= inv
