@@ -373,14 +373,34 @@ def _area2(sa, sb, n):
 
 
 @njit(inline="always")
+def _face_of(x, y, z):
+    """The hemicube face whose pyramid holds local direction (x, y, z), or −1 (below the
+    horizon)."""
+    if z >= abs(x) and z >= abs(y):
+        return 0
+    if z < 0.0:
+        return -1
+    if abs(x) >= abs(y):
+        return 1 if x > 0.0 else 2
+    return 3 if y > 0.0 else 4
+
+
+@njit(cache=True, nogil=True)
 def _splat_polygon(local, n, res, face_offset, pixel_weight, clamped, taken, poly0, poly1, pa, pb, qa, qb, ra, rb,
                    sa, sb):
     """Draw the exact polygon local[:n] (receiver-local 3D corners); returns the weight it
-    takes."""
+    takes.  A polygon whose corners all lie in one face's pyramid lies wholly in it
+    (pyramids are convex) and is projected as it is; others are clipped to each face."""
     weight = 0.0
-    pixel = 2.0 / res
-    inv_pixel_area = 1.0 / (pixel * pixel)
+    first = _face_of(local[0, 0], local[0, 1], local[0, 2])
+    single = first >= 0
+    for k in range(1, n):
+        if _face_of(local[k, 0], local[k, 1], local[k, 2]) != first:
+            single = False
+            break
     for face in range(5):
+        if single and face != first:
+            continue
         if face == 0:
             mx, my, mz, tx, ty, tz, sx, sy, sz = 0.0, 0.0, 1.0, 1.0, 0.0, 0.0, 0.0, 1.0, 0.0
         elif face == 1:
@@ -391,62 +411,106 @@ def _splat_polygon(local, n, res, face_offset, pixel_weight, clamped, taken, pol
             mx, my, mz, tx, ty, tz, sx, sy, sz = 0.0, 1.0, 0.0, -1.0, 0.0, 0.0, 0.0, 0.0, 1.0
         else:
             mx, my, mz, tx, ty, tz, sx, sy, sz = 0.0, -1.0, 0.0, 1.0, 0.0, 0.0, 0.0, 0.0, 1.0
-        # The face's pyramid: |a| ≤ 1, b ≤ 1, and b ≥ −1 (top) or b ≥ 0 (sides).
-        m = _clip_plane(local, n, mx - tx, my - ty, mz - tz, poly0)
-        m = _clip_plane(poly0, m, mx + tx, my + ty, mz + tz, poly1)
-        m = _clip_plane(poly1, m, mx - sx, my - sy, mz - sz, poly0)
-        if face == 0:
-            m = _clip_plane(poly0, m, mx + sx, my + sy, mz + sz, poly1)
+        if single:
+            m = n
+            for k in range(n):
+                poly1[k, 0], poly1[k, 1], poly1[k, 2] = local[k, 0], local[k, 1], local[k, 2]
         else:
-            m = _clip_plane(poly0, m, sx, sy, sz, poly1)
-        if m < 3:
-            continue
-        poly = poly1
+            # The face's pyramid: |a| ≤ 1, b ≤ 1, and b ≥ −1 (top) or b ≥ 0 (sides).
+            m = _clip_plane(local, n, mx - tx, my - ty, mz - tz, poly0)
+            m = _clip_plane(poly0, m, mx + tx, my + ty, mz + tz, poly1)
+            m = _clip_plane(poly1, m, mx - sx, my - sy, mz - sz, poly0)
+            if face == 0:
+                m = _clip_plane(poly0, m, mx + sx, my + sy, mz + sz, poly1)
+            else:
+                m = _clip_plane(poly0, m, sx, sy, sz, poly1)
+            if m < 3:
+                continue
         ok = True
         for k in range(m):
-            dm = mx * poly[k, 0] + my * poly[k, 1] + mz * poly[k, 2]
+            dm = mx * poly1[k, 0] + my * poly1[k, 1] + mz * poly1[k, 2]
             if dm <= 1e-12:
                 ok = False
                 break
-            pa[k] = (tx * poly[k, 0] + ty * poly[k, 1] + tz * poly[k, 2]) / dm
-            pb[k] = (sx * poly[k, 0] + sy * poly[k, 1] + sz * poly[k, 2]) / dm
-        if not ok:
+            pa[k] = (tx * poly1[k, 0] + ty * poly1[k, 1] + tz * poly1[k, 2]) / dm
+            pb[k] = (sx * poly1[k, 0] + sy * poly1[k, 1] + sz * poly1[k, 2]) / dm
+        if ok:
+            weight += _cover_pixels(face, pa, pb, m, res, face_offset, pixel_weight, clamped, taken, qa, qb, ra, rb,
+                                    sa, sb)
+    return weight
+
+
+@njit(inline="always")
+def _cover_pixels(face, pa, pb, m, res, face_offset, pixel_weight, clamped, taken, qa, qb, ra, rb, sa, sb):
+    """Deposit a convex polygon (pa, pb)[:m] in face coordinates on the face's pixels with
+    its exact covered fraction of each; returns the weight taken."""
+    pixel = 2.0 / res
+    inv_pixel_area = 1.0 / (pixel * pixel)
+    lo_a, hi_a, lo_b, hi_b = 1e30, -1e30, 1e30, -1e30
+    for k in range(m):
+        lo_a, hi_a = min(lo_a, pa[k]), max(hi_a, pa[k])
+        lo_b, hi_b = min(lo_b, pb[k]), max(hi_b, pb[k])
+    b_lo = -1.0 if face == 0 else 0.0
+    rows = res if face == 0 else res // 2
+    i0 = max(min(int((lo_a + 1.0) / pixel), res - 1), 0)
+    i1 = max(min(int((hi_a + 1.0) / pixel), res - 1), 0)
+    j0 = max(min(int((lo_b - b_lo) / pixel), rows - 1), 0)
+    j1 = max(min(int((hi_b - b_lo) / pixel), rows - 1), 0)
+    base = face_offset[face]
+    if i0 == i1 and j0 == j1:
+        # Within one pixel (clamped to the face): its whole area.
+        p = base + j0 * res + i0
+        return _deposit_exact(p, _area2(pa, pb, m) * inv_pixel_area, clamped, taken) * pixel_weight[p]
+    # Orientation, so the edge functions below are positive inside.
+    orient = 0.0
+    for k in range(m):
+        j = k + 1 if k + 1 < m else 0
+        orient += pa[k] * pb[j] - pa[j] * pb[k]
+    sign = 1.0 if orient >= 0.0 else -1.0
+    weight = 0.0
+    for i in range(i0, i1 + 1):
+        x0 = -1.0 + i * pixel
+        c = _clip_axis(pa, pb, m, 0, x0, True, qa, qb)
+        c = _clip_axis(qa, qb, c, 0, x0 + pixel, False, ra, rb)
+        if c < 3:
             continue
-        lo_a, hi_a, lo_b, hi_b = 1e30, -1e30, 1e30, -1e30
-        for k in range(m):
-            lo_a, hi_a = min(lo_a, pa[k]), max(hi_a, pa[k])
-            lo_b, hi_b = min(lo_b, pb[k]), max(hi_b, pb[k])
-        b_lo = -1.0 if face == 0 else 0.0
-        rows = res if face == 0 else res // 2
-        i0 = max(min(int((lo_a + 1.0) / pixel), res - 1), 0)
-        i1 = max(min(int((hi_a + 1.0) / pixel), res - 1), 0)
-        j0 = max(min(int((lo_b - b_lo) / pixel), rows - 1), 0)
-        j1 = max(min(int((hi_b - b_lo) / pixel), rows - 1), 0)
-        base = face_offset[face]
-        for i in range(i0, i1 + 1):
-            x0 = -1.0 + i * pixel
-            c = _clip_axis(pa, pb, m, 0, x0, True, qa, qb)
-            c = _clip_axis(qa, qb, c, 0, x0 + pixel, False, ra, rb)
-            if c < 3:
-                continue
-            for j in range(j0, j1 + 1):
-                y0 = b_lo + j * pixel
+        for j in range(j0, j1 + 1):
+            y0 = b_lo + j * pixel
+            # A pixel whose four corners are inside every edge is wholly covered.
+            inside = True
+            for k in range(m):
+                kk = k + 1 if k + 1 < m else 0
+                ex, ey = pa[kk] - pa[k], pb[kk] - pb[k]
+                for corner in range(4):
+                    cx = x0 + (pixel if corner & 1 else 0.0)
+                    cy = y0 + (pixel if corner & 2 else 0.0)
+                    if sign * (ex * (cy - pb[k]) - ey * (cx - pa[k])) < 0.0:
+                        inside = False
+                        break
+                if not inside:
+                    break
+            p = base + j * res + i
+            if inside:
+                f = 1.0
+            else:
                 d = _clip_axis(ra, rb, c, 1, y0, True, qa, qb)
                 d = _clip_axis(qa, qb, d, 1, y0 + pixel, False, sa, sb)
                 if d < 3:
                     continue
                 f = _area2(sa, sb, d) * inv_pixel_area
-                p = base + j * res + i
-                weight += _deposit_exact(p, f, clamped, taken) * pixel_weight[p]
+            weight += _deposit_exact(p, f, clamped, taken) * pixel_weight[p]
     return weight
 
 
 @njit(inline="always")
-def _node_area(mode, coeffs, node, area, wx, wy, wz):
-    """Projected area of a node toward unit direction w (from the node to the viewer)."""
+def _node_area(mode, coeffs, node, area, wx, wy, wz, skip):
+    """Projected area of a node toward unit direction w (from the node to the viewer),
+    without the bins whose bits are set in `skip` ('bins' mode: those drawn as polygons)."""
     if mode == MODE_BINS:
         s = 0.0
         for b in range(6):
+            if (skip >> b) & 1:
+                continue
             d = coeffs[node, 3 * b] * wx + coeffs[node, 3 * b + 1] * wy + coeffs[node, 3 * b + 2] * wz
             if d > 0.0:
                 s += d
@@ -473,13 +537,16 @@ def _node_area(mode, coeffs, node, area, wx, wy, wz):
 
 
 @njit(inline="always")
-def _node_radiance(mode, coeffs, colours, node, area, wx, wy, wz):
-    """RGB radiance a node sends toward unit w (from the node to the viewer)."""
+def _node_radiance(mode, coeffs, colours, node, area, wx, wy, wz, skip):
+    """RGB radiance a node sends toward unit w (from the node to the viewer), without the
+    bins in `skip` (as _node_area)."""
     if mode == MODE_MEAN:
         return colours[node, 0, 0], colours[node, 0, 1], colours[node, 0, 2]
     if mode == MODE_BINS:
         r, g, b, total = 0.0, 0.0, 0.0, 0.0
         for k in range(6):
+            if (skip >> k) & 1:
+                continue
             d = coeffs[node, 3 * k] * wx + coeffs[node, 3 * k + 1] * wy + coeffs[node, 3 * k + 2] * wz
             if d > 0.0:
                 r += d * colours[node, k, 0]
@@ -489,7 +556,7 @@ def _node_radiance(mode, coeffs, colours, node, area, wx, wy, wz):
         if total <= 0.0:
             return 0.0, 0.0, 0.0
         return r / total, g / total, b / total
-    a = _node_area(mode, coeffs, node, area, wx, wy, wz)
+    a = _node_area(mode, coeffs, node, area, wx, wy, wz, 0)
     if a <= 1e-30:
         return 0.0, 0.0, 0.0
     y0, y1, y2, y3 = 0.282095, 0.488603 * wy, 0.488603 * wz, 0.488603 * wx
@@ -507,18 +574,24 @@ def _node_radiance(mode, coeffs, colours, node, area, wx, wy, wz):
 
 # --------------------------------------------------------------------------- the kernel
 
+# What a cut element is: a node's curved bins as one square, a node's flat bin as its
+# polygon, a surfel as a square, a surfel as its exact polygon.
+KIND_NODE_SQUARE, KIND_NODE_POLYGON, KIND_SURFEL_SQUARE, KIND_SURFEL_POLYGON = 0, 1, 2, 3
+# Element ids in records: 7 · node + bin for a node's flat bin, 7 · node + 6 for its square,
+# 7 · nodes + surfel for surfels.
+NODE_SLOTS = 7
+
+
 @njit(cache=True, nogil=True)
-def render_range(start, stop, rec_pos, rec_normal, rec_geometric,
-                 first_child, child_count, node_start, node_count, centroid, radius, node_area, coeffs, mode,
-                 box_lo, box_hi, s_pos, s_normal, s_area, s_radius, poly_offsets, poly_vertices,
-                 res, face_offset, pixel_direction, pixel_weight,
-                 max_solid_angle, near_solid_angle, near_radii, ao_distance,
-                 colours, surfel_radiance, world_radiance, world_size, record,
-                 out_light, out_world, out_covered):
+def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tree_surfels, tree_polygons, mode,
+                 res, face_offset, pixel_direction, pixel_weight, max_solid_angle, near_solid_angle, near_radii,
+                 ao_distance, colours, surfel_radiance, world_radiance, world_size, record, out_light, out_world,
+                 out_covered):
     """Render receivers [start, stop) (see the module doc).
 
     rec_pos, rec_normal, rec_geometric: (k, 3) float32 receiver points, shading and
-    geometric normals.  Tree arrays as core.pbgi_tree.SurfelTree (s_* its surfel copies).
+    geometric normals.  tree_nodes, tree_surfels, tree_polygons: the tuples of
+    core.pbgi_tree.SurfelTree arrays that kernel_arrays() gives; mode its cluster mode.
     Buffer: res, face_offset, pixel_direction, pixel_weight (MicroBuffer).
     ao_distance: AO mode when finite (only elements nearer than it are drawn, nothing is
     shaded); np.inf renders everything.
@@ -529,24 +602,24 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric,
     Outputs for rows [start, stop): out_light (k, 3) float64 Σ w L, out_world (k, 3)
     float64 the world's E through uncovered pixels, out_covered (k,) float64 Σ W_p c_p.
     Returns (counts (stop − start,) int64, ids (e,) int32, weights (e,) float32): per
-    receiver in order, the elements it saw (id < m: node, else m + tree surfel index) with
-    weight > 0; empty unless record.
+    receiver in order, the elements it saw (see NODE_SLOTS) with weight > 0; empty
+    unless record.
     """
+    (first_child, child_count, node_start, node_count, centroid, radius, node_area, coeffs, box_lo, box_hi,
+     flat_bins) = tree_nodes
+    s_pos, s_normal, s_area, s_radius, poly_offsets, poly_vertices = tree_surfels
+    node_polygons, polygon_bin, corner_offsets, corners = tree_polygons
     m_nodes = first_child.shape[0]
     pixels = pixel_weight.shape[0]
     clamped = np.zeros(pixels, np.bool_)
+    taken = np.zeros(pixels)
     layer = np.zeros((pixels, 6))
     element_box = np.empty(6)
-    taken = np.zeros(pixels)
     stack = np.empty(4096, np.int64)
     cap = 1024
-    cut_id = np.empty(cap, np.int64)
-    cut_depth = np.empty(cap)
-    cut_dir = np.empty((cap, 3))
-    cut_omega = np.empty(cap)
-    cut_above = np.empty(cap, np.bool_)
-    cut_radius = np.empty(cap)
-    order_buffer = np.empty(cap, np.int64)
+    cut_i = np.empty((cap, 3), np.int64)  # kind, index, id
+    cut_f = np.empty((cap, 6))  # depth, direction (3, local), solid angle, above (0/1)
+    order = np.empty(cap, np.int64)
     bucket_count = np.zeros(SORT_BUCKETS + 1, np.int64)
     local = np.empty((16, 3))
     poly0 = np.empty((32, 3))
@@ -559,9 +632,8 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric,
     rb = np.empty(32)
     sa = np.empty(32)
     sb = np.empty(32)
-    count_cap = 1 << 16 if record else 0
-    rec_ids = np.empty(count_cap, np.int32)
-    rec_w = np.empty(count_cap, np.float32)
+    rec_ids = np.empty(1 << 16 if record else 0, np.int32)
+    rec_w = np.empty(1 << 16 if record else 0, np.float32)
     counts = np.zeros(stop - start, np.int64)
     filled = 0
     shade = colours.shape[0] > 0
@@ -588,8 +660,7 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric,
                     taken[p] = 1.0
         # 1. The cut.
         cut = 0
-        top = 0
-        stack[top] = 0
+        stack[0] = 0
         top = 1 if m_nodes > 0 else 0
         while top > 0:
             top -= 1
@@ -612,18 +683,27 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric,
                 dist = math.sqrt(dist2)
                 inv = 1.0 / dist
                 wx, wy, wz = -cx * inv, -cy * inv, -cz * inv
-                solid = _node_area(mode, coeffs, node, node_area, wx, wy, wz) / dist2
+                lx = (cx * tx + cy * ty + cz * tz) * inv
+                ly = (cx * bx + cy * by + cz * bz) * inv
+                lz = height * inv
+                if cut + 7 > cap:
+                    cap *= 2
+                    cut_i = _grow_rows_i(cut_i, cap)
+                    cut_f = _grow_rows_f(cut_f, cap)
+                    order = np.empty(cap, np.int64)
+                for q in range(node_polygons[node], node_polygons[node + 1]):
+                    c0 = corner_offsets[q]
+                    b = polygon_bin[q]
+                    facing = (coeffs[node, 3 * b] * (px - corners[c0, 0]) + coeffs[node, 3 * b + 1] * (py - corners[c0, 1])
+                              + coeffs[node, 3 * b + 2] * (pz - corners[c0, 2]))
+                    if facing <= plane_slack * node_area[node]:
+                        continue
+                    cut_i[cut, 0], cut_i[cut, 1], cut_i[cut, 2] = KIND_NODE_POLYGON, q, NODE_SLOTS * node + b
+                    cut_f[cut, 0] = dist
+                    cut += 1
+                mask = flat_bins[node]
+                solid = _node_area(mode, coeffs, node, node_area, wx, wy, wz, mask) / dist2
                 if solid > 0.0:
-                    if cut == cap:
-                        cap *= 2
-                        cut_id = _grow_i(cut_id, cap)
-                        cut_depth = _grow_f(cut_depth, cap)
-                        cut_dir = _grow_f2(cut_dir, cap)
-                        cut_omega = _grow_f(cut_omega, cap)
-                        cut_above = _grow_b(cut_above, cap)
-                        cut_radius = _grow_f(cut_radius, cap)
-                    cut_id[cut] = node
-                    cut_radius[cut] = rad
                     # The lowest corner of the node's box above the receiver's plane.
                     low = 0.0
                     for q in range(3):
@@ -631,12 +711,10 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric,
                         p_q = px if q == 0 else (py if q == 1 else pz)
                         low += (0.5 * (box_lo[node, q] + box_hi[node, q]) - p_q) * n_q
                         low -= 0.5 * (box_hi[node, q] - box_lo[node, q]) * abs(n_q)
-                    cut_above[cut] = low >= -plane_slack
-                    cut_depth[cut] = dist
-                    cut_dir[cut, 0] = (cx * tx + cy * ty + cz * tz) * inv
-                    cut_dir[cut, 1] = (cx * bx + cy * by + cz * bz) * inv
-                    cut_dir[cut, 2] = height * inv
-                    cut_omega[cut] = solid
+                    cut_i[cut, 0], cut_i[cut, 1], cut_i[cut, 2] = KIND_NODE_SQUARE, node, NODE_SLOTS * node + 6
+                    cut_f[cut, 0], cut_f[cut, 1], cut_f[cut, 2], cut_f[cut, 3] = dist, lx, ly, lz
+                    cut_f[cut, 4] = solid
+                    cut_f[cut, 5] = 1.0 if low >= -plane_slack else 0.0
                     cut += 1
                 continue
             if first_child[node] >= 0:
@@ -665,83 +743,74 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric,
                     continue
                 solid = s_area[i] * facing / (d2 * d)
                 near = solid > near_solid_angle or d < near_radii * sr
-                if cut == cap:
+                if cut + 1 > cap:
                     cap *= 2
-                    cut_id = _grow_i(cut_id, cap)
-                    cut_depth = _grow_f(cut_depth, cap)
-                    cut_dir = _grow_f2(cut_dir, cap)
-                    cut_omega = _grow_f(cut_omega, cap)
-                    cut_above = _grow_b(cut_above, cap)
-                    cut_radius = _grow_f(cut_radius, cap)
+                    cut_i = _grow_rows_i(cut_i, cap)
+                    cut_f = _grow_rows_f(cut_f, cap)
+                    order = np.empty(cap, np.int64)
                 inv = 1.0 / d
-                cut_id[cut] = m_nodes + i
-                above = h >= sr
-                if not above and not near:
-                    low = np.inf
-                    for q in range(poly_offsets[i], poly_offsets[i + 1]):
-                        low = min(low, (poly_vertices[q, 0] - px) * nx + (poly_vertices[q, 1] - py) * ny
-                                  + (poly_vertices[q, 2] - pz) * nz)
-                    above = low >= -plane_slack
-                cut_above[cut] = above
-                cut_depth[cut] = d
-                cut_dir[cut, 0] = (vx * tx + vy * ty + vz * tz) * inv
-                cut_dir[cut, 1] = (vx * bx + vy * by + vz * bz) * inv
-                cut_dir[cut, 2] = h * inv
-                cut_radius[cut] = sr
-                # A negative solid angle marks a polygon.
-                cut_omega[cut] = -1.0 if near else solid
+                cut_i[cut, 1], cut_i[cut, 2] = i, NODE_SLOTS * m_nodes + i
+                cut_f[cut, 0] = d
+                if near:
+                    cut_i[cut, 0] = KIND_SURFEL_POLYGON
+                else:
+                    above = h >= sr
+                    if not above:
+                        low = np.inf
+                        for q in range(poly_offsets[i], poly_offsets[i + 1]):
+                            low = min(low, (poly_vertices[q, 0] - px) * nx + (poly_vertices[q, 1] - py) * ny
+                                      + (poly_vertices[q, 2] - pz) * nz)
+                        above = low >= -plane_slack
+                    cut_i[cut, 0] = KIND_SURFEL_SQUARE
+                    cut_f[cut, 1] = (vx * tx + vy * ty + vz * tz) * inv
+                    cut_f[cut, 2] = (vx * bx + vy * by + vz * bz) * inv
+                    cut_f[cut, 3] = h * inv
+                    cut_f[cut, 4] = solid
+                    cut_f[cut, 5] = 1.0 if above else 0.0
                 cut += 1
         # 2. Front to back.
-        if cut > order_buffer.shape[0]:
-            order_buffer = np.empty(2 * cut, np.int64)
-        order = order_buffer
-        _depth_order(cut_depth, cut, bucket_count, order)
+        _depth_order(cut_f, cut, bucket_count, order)
         light_r, light_g, light_b = 0.0, 0.0, 0.0
         saw = 0
         for e in range(cut):
             k = order[e]
-            element = cut_id[k]
-            if cut_omega[k] >= 0.0:
-                if element < m_nodes:
+            kind, index, element = cut_i[k, 0], cut_i[k, 1], cut_i[k, 2]
+            if kind == KIND_NODE_SQUARE or kind == KIND_SURFEL_SQUARE:
+                if kind == KIND_NODE_SQUARE:
                     for q in range(3):
-                        element_box[q] = box_lo[element, q]
-                        element_box[q + 3] = box_hi[element, q]
+                        element_box[q] = box_lo[index, q]
+                        element_box[q + 3] = box_hi[index, q]
                 else:
-                    i = element - m_nodes
                     for q in range(3):
-                        element_box[q] = s_pos[i, q] - s_radius[i]
-                        element_box[q + 3] = s_pos[i, q] + s_radius[i]
-                w = _splat_square(cut_dir[k, 0], cut_dir[k, 1], cut_dir[k, 2], cut_omega[k], element_box,
-                                  cut_above[k], res, face_offset, pixel_weight, clamped, layer, taken)
+                        element_box[q] = s_pos[index, q] - s_radius[index]
+                        element_box[q + 3] = s_pos[index, q] + s_radius[index]
+                w = _splat_square(cut_f[k, 1], cut_f[k, 2], cut_f[k, 3], cut_f[k, 4], element_box, cut_f[k, 5] > 0.5,
+                                  res, face_offset, pixel_weight, clamped, layer, taken)
             else:
-                i = element - m_nodes
-                n = poly_offsets[i + 1] - poly_offsets[i]
-                for q in range(n):
-                    vx = poly_vertices[poly_offsets[i] + q, 0] - px
-                    vy = poly_vertices[poly_offsets[i] + q, 1] - py
-                    vz = poly_vertices[poly_offsets[i] + q, 2] - pz
-                    local[q, 0] = vx * tx + vy * ty + vz * tz
-                    local[q, 1] = vx * bx + vy * by + vz * bz
-                    local[q, 2] = vx * nx + vy * ny + vz * nz
-                w = _splat_polygon(local, n, res, face_offset, pixel_weight, clamped, taken, poly0, poly1, pa, pb, qa,
-                                   qb, ra, rb, sa, sb)
+                if kind == KIND_NODE_POLYGON:
+                    q0, q1 = corner_offsets[index], corner_offsets[index + 1]
+                    for q in range(q0, q1):
+                        vx, vy, vz = corners[q, 0] - px, corners[q, 1] - py, corners[q, 2] - pz
+                        local[q - q0, 0] = vx * tx + vy * ty + vz * tz
+                        local[q - q0, 1] = vx * bx + vy * by + vz * bz
+                        local[q - q0, 2] = vx * nx + vy * ny + vz * nz
+                else:
+                    q0, q1 = poly_offsets[index], poly_offsets[index + 1]
+                    for q in range(q0, q1):
+                        vx, vy, vz = poly_vertices[q, 0] - px, poly_vertices[q, 1] - py, poly_vertices[q, 2] - pz
+                        local[q - q0, 0] = vx * tx + vy * ty + vz * tz
+                        local[q - q0, 1] = vx * bx + vy * by + vz * bz
+                        local[q - q0, 2] = vx * nx + vy * ny + vz * nz
+                w = _splat_polygon(local, q1 - q0, res, face_offset, pixel_weight, clamped, taken, poly0, poly1, pa, pb,
+                                   qa, qb, ra, rb, sa, sb)
             if w <= 0.0:
                 continue
             if shade:
-                if element < m_nodes:
-                    # Direction from the node toward the receiver, in world space.
-                    ux = -(cut_dir[k, 0] * tx + cut_dir[k, 1] * bx + cut_dir[k, 2] * nx)
-                    uy = -(cut_dir[k, 0] * ty + cut_dir[k, 1] * by + cut_dir[k, 2] * ny)
-                    uz = -(cut_dir[k, 0] * tz + cut_dir[k, 1] * bz + cut_dir[k, 2] * nz)
-                    cr, cg, cb = _node_radiance(mode, coeffs, colours, element, node_area, ux, uy, uz)
-                    light_r += w * cr
-                    light_g += w * cg
-                    light_b += w * cb
-                else:
-                    i = element - m_nodes
-                    light_r += w * surfel_radiance[i, 0]
-                    light_g += w * surfel_radiance[i, 1]
-                    light_b += w * surfel_radiance[i, 2]
+                cr, cg, cb = _element_radiance(element, m_nodes, mode, coeffs, colours, node_area, flat_bins,
+                                               surfel_radiance, centroid, px, py, pz)
+                light_r += w * cr
+                light_g += w * cg
+                light_b += w * cb
             if record:
                 if filled == rec_ids.shape[0]:
                     rec_ids = _grow_i32(rec_ids, 2 * filled)
@@ -779,26 +848,44 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric,
 
 
 @njit(inline="always")
-def _depth_order(depth, n, count, order):
-    """order[:n] = indices of depth[:n] nearest first: a counting sort on log depth in
+def _element_radiance(element, m_nodes, mode, coeffs, colours, node_area, flat_bins, surfel_radiance, centroid, px,
+                      py, pz):
+    """RGB radiance of a recorded element (see NODE_SLOTS) toward the receiver at p."""
+    if element >= NODE_SLOTS * m_nodes:
+        i = element - NODE_SLOTS * m_nodes
+        return surfel_radiance[i, 0], surfel_radiance[i, 1], surfel_radiance[i, 2]
+    node = element // NODE_SLOTS
+    slot = element - NODE_SLOTS * node
+    if slot < 6:
+        return colours[node, slot, 0], colours[node, slot, 1], colours[node, slot, 2]
+    ux = px - centroid[node, 0]
+    uy = py - centroid[node, 1]
+    uz = pz - centroid[node, 2]
+    inv = 1.0 / math.sqrt(ux * ux + uy * uy + uz * uz)
+    return _node_radiance(mode, coeffs, colours, node, node_area, ux * inv, uy * inv, uz * inv, flat_bins[node])
+
+
+@njit(inline="always")
+def _depth_order(cut_f, n, count, order):
+    """order[:n] = indices of the elements nearest first (depth cut_f[:n, 0]): a counting sort on log depth in
     SORT_BUCKETS buckets over this range (ties keep traversal order, so it is
     deterministic), linear in n where a comparison sort costs several times more."""
     if n == 0:
         return
     lo, hi = 1e300, -1e300
     for i in range(n):
-        v = math.log(max(depth[i], 1e-30))
+        v = math.log(max(cut_f[i, 0], 1e-30))
         lo = min(lo, v)
         hi = max(hi, v)
     scale = (SORT_BUCKETS - 1) / (hi - lo) if hi > lo else 0.0
     count[:] = 0
     for i in range(n):
-        k = int((math.log(max(depth[i], 1e-30)) - lo) * scale)
+        k = int((math.log(max(cut_f[i, 0], 1e-30)) - lo) * scale)
         count[k + 1] += 1
     for k in range(SORT_BUCKETS):
         count[k + 1] += count[k]
     for i in range(n):
-        k = int((math.log(max(depth[i], 1e-30)) - lo) * scale)
+        k = int((math.log(max(cut_f[i, 0], 1e-30)) - lo) * scale)
         order[count[k]] = i
         count[k] += 1
 
@@ -840,6 +927,20 @@ def _grow_f32(a, size):
 
 
 @njit(cache=True)
+def _grow_rows_i(a, size):
+    out = np.empty((size, a.shape[1]), np.int64)
+    out[:a.shape[0]] = a
+    return out
+
+
+@njit(cache=True)
+def _grow_rows_f(a, size):
+    out = np.empty((size, a.shape[1]))
+    out[:a.shape[0]] = a
+    return out
+
+
+@njit(cache=True)
 def _grow_b(a, size):
     out = np.empty(size, np.bool_)
     out[:a.shape[0]] = a
@@ -861,36 +962,21 @@ def _grow_f2(a, size):
 
 
 @njit(cache=True, nogil=True)
-def reread_range(start, stop, offsets, ids, weights, rec_pos, centroid, coeffs, node_area, mode, colours,
-                 surfel_radiance, out_light):
+def reread_range(start, stop, offsets, ids, weights, rec_pos, tree_nodes, mode, colours, surfel_radiance, out_light):
     """E = Σ w L per receiver [start, stop) from recorded elements (offsets (k + 1,) int64
     into ids (e,) int32 / weights (e,) float32), with this bounce's node colours and surfel
     radiance (tree order): out_light (k, 3) float64."""
-    m_nodes = centroid.shape[0]
+    (first_child, child_count, node_start, node_count, centroid, radius, node_area, coeffs, box_lo, box_hi,
+     flat_bins) = tree_nodes
+    m_nodes = first_child.shape[0]
     for r in range(start, stop):
         lr, lg, lb = 0.0, 0.0, 0.0
         px, py, pz = np.float64(rec_pos[r, 0]), np.float64(rec_pos[r, 1]), np.float64(rec_pos[r, 2])
         for e in range(offsets[r], offsets[r + 1]):
-            element = ids[e]
             w = np.float64(weights[e])
-            if element < m_nodes:
-                if mode == MODE_MEAN:
-                    lr += w * colours[element, 0, 0]
-                    lg += w * colours[element, 0, 1]
-                    lb += w * colours[element, 0, 2]
-                    continue
-                ux = px - centroid[element, 0]
-                uy = py - centroid[element, 1]
-                uz = pz - centroid[element, 2]
-                inv = 1.0 / math.sqrt(ux * ux + uy * uy + uz * uz)
-                ux, uy, uz = ux * inv, uy * inv, uz * inv
-                cr, cg, cb = _node_radiance(mode, coeffs, colours, element, node_area, ux, uy, uz)
-                lr += w * cr
-                lg += w * cg
-                lb += w * cb
-            else:
-                i = element - m_nodes
-                lr += w * surfel_radiance[i, 0]
-                lg += w * surfel_radiance[i, 1]
-                lb += w * surfel_radiance[i, 2]
+            cr, cg, cb = _element_radiance(ids[e], m_nodes, mode, coeffs, colours, node_area, flat_bins,
+                                           surfel_radiance, centroid, px, py, pz)
+            lr += w * cr
+            lg += w * cg
+            lb += w * cb
         out_light[r, 0], out_light[r, 1], out_light[r, 2] = lr, lg, lb

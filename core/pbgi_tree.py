@@ -30,6 +30,8 @@ docs/pbgi.md has the measurements that chose these.
 
 from dataclasses import dataclass
 
+import math
+
 import numpy as np
 from numba import njit
 
@@ -42,6 +44,12 @@ DEFAULT_LEAF_SIZE = 8
 MORTON_BITS = 63
 # Clamped-cosine lobe in SH, band by band (Funk–Hecke): π, 2π/3, π/4.
 SH_BAND_SCALE = (np.pi, 2.0 * np.pi / 3.0, np.pi / 4.0)
+# 'bins': surfels of one bin are coplanar when their normals agree to this cosine and their
+# plane offsets to this fraction of the node's radius; such a bin is drawn as its plane
+# inside the bin's bounds unless that polygon exceeds the bin's area by this factor.
+FLAT_COSINE = 1.0 - 1e-6
+PLANE_TOLERANCE = 1e-4
+FLAT_AREA_EXCESS = 1.25
 # 'mean': below this |Σ a n| / A the node's normal is meaningless and it shows A/4 from
 # every side (blended linearly above it up to 1).
 MEAN_NORMAL_FLOOR = 1e-3
@@ -61,6 +69,10 @@ class SurfelTree:
     mode: MODE_MEAN / MODE_SH / MODE_BINS.
     cluster_areas: (n,) float32 the surfels' areas as their clusters count them (0: hidden).
     box_lo, box_hi: (m, 3) float32 tight bounds of each node's polygons.
+    Flat bins ('bins' mode): flat_bins (m,) uint8, bit b set when the surfels of bin b are
+    coplanar; each such bin is drawn as one polygon, its plane clipped to the bin's tight
+    bounds (node_polygon_offsets (m + 1,) int64 into polygon_bin (P,) int8 and
+    polygon_corner_offsets (P + 1,) int64 into polygon_corners (C, 3) float32).
     """
 
     order: np.ndarray
@@ -82,6 +94,11 @@ class SurfelTree:
     cluster_areas: np.ndarray = None
     box_lo: np.ndarray = None
     box_hi: np.ndarray = None
+    flat_bins: np.ndarray = None
+    node_polygon_offsets: np.ndarray = None
+    polygon_bin: np.ndarray = None
+    polygon_corner_offsets: np.ndarray = None
+    polygon_corners: np.ndarray = None
 
     @property
     def node_count(self) -> int:
@@ -94,7 +111,9 @@ class SurfelTree:
         own = sum(getattr(self, f).nbytes for f in ("order", "positions", "normals", "areas", "radii",
                                                     "polygon_offsets", "polygon_vertices", "first_child",
                                                     "child_count", "start", "count", "centroid", "radius", "area",
-                                                    "area_coeffs", "cluster_areas", "box_lo", "box_hi"))
+                                                    "area_coeffs", "cluster_areas", "box_lo", "box_hi",
+                                                    "flat_bins", "node_polygon_offsets", "polygon_bin",
+                                                    "polygon_corner_offsets", "polygon_corners"))
         return own + self.node_count * COLOURS[self.mode] * 3 * 4
 
 
@@ -140,7 +159,29 @@ def build_tree(cloud, mode: str = DEFAULT_MODE, leaf_size: int = DEFAULT_LEAF_SI
                    tree.cluster_areas, tree.radii, mode_id, tree.centroid, tree.radius, tree.area, tree.area_coeffs)
     _node_boxes(tree.first_child, tree.child_count, tree.start, tree.count, tree.polygon_offsets,
                 tree.polygon_vertices, tree.box_lo, tree.box_hi)
+    m = len(start)
+    if mode_id == MODE_BINS:
+        (tree.flat_bins, tree.node_polygon_offsets, tree.polygon_bin, tree.polygon_corner_offsets,
+         tree.polygon_corners) = _flat_bin_polygons(tree.first_child, tree.child_count, tree.start, tree.count,
+                                                    tree.positions, tree.normals, tree.cluster_areas, tree.radius,
+                                                    tree.polygon_offsets, tree.polygon_vertices, tree.area_coeffs)
+    else:
+        tree.flat_bins = np.zeros(m, np.uint8)
+        tree.node_polygon_offsets = np.zeros(m + 1, np.int64)
+        tree.polygon_bin = np.zeros(0, np.int8)
+        tree.polygon_corner_offsets = np.zeros(1, np.int64)
+        tree.polygon_corners = np.zeros((0, 3), np.float32)
     return tree
+
+
+def kernel_arrays(tree: SurfelTree):
+    """The tree's arrays as core.pbgi_raster's kernels take them: (nodes, surfels,
+    polygons) tuples."""
+    nodes = (tree.first_child, tree.child_count, tree.start, tree.count, tree.centroid, tree.radius, tree.area,
+             tree.area_coeffs, tree.box_lo, tree.box_hi, tree.flat_bins)
+    surfels = (tree.positions, tree.normals, tree.areas, tree.radii, tree.polygon_offsets, tree.polygon_vertices)
+    polygons = (tree.node_polygon_offsets, tree.polygon_bin, tree.polygon_corner_offsets, tree.polygon_corners)
+    return nodes, surfels, polygons
 
 
 def node_radiance(tree: SurfelTree, surfel_radiance):
@@ -328,6 +369,168 @@ def _node_boxes(first_child, child_count, start, count, offsets, vertices, lo, h
                 for d in range(3):
                     lo[node, d] = min(lo[node, d], lo[c, d])
                     hi[node, d] = max(hi[node, d], hi[c, d])
+
+
+@njit(cache=True)
+def _flat_bin_polygons(first_child, child_count, start, count, positions, normals, areas, radius, offsets, vertices,
+                       coeffs):
+    """Per node and normal bin: whether its (visible) surfels are coplanar, and if so the
+    polygon of their plane inside their tight bounds (see SurfelTree).  A bin whose polygon
+    is larger than FLAT_AREA_EXCESS × its area (a sparse strip across the cell) is not
+    drawn flat; one slightly larger is shrunk about its centroid to the bin's area."""
+    m = first_child.shape[0]
+    has = np.zeros((m, 6), np.bool_)
+    flat = np.zeros((m, 6), np.bool_)
+    normal = np.zeros((m, 6, 3))
+    offset = np.zeros((m, 6))
+    lo = np.full((m, 6, 3), np.inf)
+    hi = np.full((m, 6, 3), -np.inf)
+    for node in range(m - 1, -1, -1):
+        tol = PLANE_TOLERANCE * max(radius[node], 1e-30)
+        if first_child[node] < 0:
+            for i in range(start[node], start[node] + count[node]):
+                if areas[i] <= 0.0:
+                    continue
+                b = _normal_bin(normals[i, 0], normals[i, 1], normals[i, 2])
+                nx, ny, nz = np.float64(normals[i, 0]), np.float64(normals[i, 1]), np.float64(normals[i, 2])
+                o = nx * positions[i, 0] + ny * positions[i, 1] + nz * positions[i, 2]
+                if not has[node, b]:
+                    has[node, b], flat[node, b] = True, True
+                    normal[node, b, 0], normal[node, b, 1], normal[node, b, 2] = nx, ny, nz
+                    offset[node, b] = o
+                elif flat[node, b]:
+                    same = nx * normal[node, b, 0] + ny * normal[node, b, 1] + nz * normal[node, b, 2]
+                    if same < FLAT_COSINE or abs(o - offset[node, b]) > tol:
+                        flat[node, b] = False
+                for v in range(offsets[i], offsets[i + 1]):
+                    for d in range(3):
+                        lo[node, b, d] = min(lo[node, b, d], vertices[v, d])
+                        hi[node, b, d] = max(hi[node, b, d], vertices[v, d])
+        else:
+            for c in range(first_child[node], first_child[node] + child_count[node]):
+                for b in range(6):
+                    if not has[c, b]:
+                        continue
+                    if not has[node, b]:
+                        has[node, b], flat[node, b] = True, flat[c, b]
+                        normal[node, b] = normal[c, b]
+                        offset[node, b] = offset[c, b]
+                    elif flat[node, b]:
+                        same = (normal[c, b, 0] * normal[node, b, 0] + normal[c, b, 1] * normal[node, b, 1]
+                                + normal[c, b, 2] * normal[node, b, 2])
+                        if not flat[c, b] or same < FLAT_COSINE or abs(offset[c, b] - offset[node, b]) > tol:
+                            flat[node, b] = False
+                    for d in range(3):
+                        lo[node, b, d] = min(lo[node, b, d], lo[c, b, d])
+                        hi[node, b, d] = max(hi[node, b, d], hi[c, b, d])
+    # Polygons (two passes: count, fill).
+    mask = np.zeros(m, np.uint8)
+    node_offsets = np.zeros(m + 1, np.int64)
+    poly = np.empty((16, 3))
+    work = np.empty((16, 3))
+    total_p, total_c = 0, 0
+    out_bin = np.empty(0, np.int8)
+    out_corner_offsets = np.zeros(1, np.int64)
+    out_corners = np.empty((0, 3), np.float32)
+    for fill in range(2):
+        if fill == 1:
+            out_bin = np.empty(total_p, np.int8)
+            out_corner_offsets = np.zeros(total_p + 1, np.int64)
+            out_corners = np.empty((total_c, 3), np.float32)
+            total_p, total_c = 0, 0
+        for node in range(m):
+            node_offsets[node] = total_p
+            for b in range(6):
+                if not (has[node, b] and flat[node, b]):
+                    continue
+                n_corners = _plane_in_box(normal[node, b], offset[node, b], lo[node, b], hi[node, b], poly, work)
+                if n_corners < 3:
+                    continue
+                # The bin's area (|Σ a n| of a flat bin) against the polygon's.
+                area_bin = math.sqrt(coeffs[node, 3 * b] ** 2 + coeffs[node, 3 * b + 1] ** 2
+                                     + coeffs[node, 3 * b + 2] ** 2)
+                area_poly, gx, gy, gz = _polygon_area_centroid(poly, n_corners)
+                if area_poly <= 0.0 or area_poly > FLAT_AREA_EXCESS * area_bin:
+                    continue
+                if fill == 1:
+                    mask[node] |= np.uint8(1 << b)
+                    out_bin[total_p] = b
+                    shrink = math.sqrt(min(1.0, area_bin / area_poly))
+                    for k in range(n_corners):
+                        out_corners[total_c + k, 0] = gx + shrink * (poly[k, 0] - gx)
+                        out_corners[total_c + k, 1] = gy + shrink * (poly[k, 1] - gy)
+                        out_corners[total_c + k, 2] = gz + shrink * (poly[k, 2] - gz)
+                    out_corner_offsets[total_p + 1] = total_c + n_corners
+                total_p += 1
+                total_c += n_corners
+        node_offsets[m] = total_p
+    return mask, node_offsets, out_bin, out_corner_offsets, out_corners
+
+
+@njit(cache=True)
+def _plane_in_box(normal, offset, lo, hi, poly, work):
+    """Corners (into poly) of the plane normal · x = offset inside the box [lo, hi] (grown
+    by a hair so pieces lying on its faces stay), counter-clockwise about the normal."""
+    nx, ny, nz = normal[0], normal[1], normal[2]
+    sign = 1.0 if nz >= 0.0 else -1.0
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    ux, uy, uz = 1.0 + sign * nx * nx * a, sign * b, -sign * nx
+    vx, vy, vz = b, sign + ny * ny * a, -ny
+    size = 0.0
+    for d in range(3):
+        size = max(size, hi[d] - lo[d])
+    grow = 1e-6 * size + 1e-12
+    cx, cy, cz = 0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])
+    t = offset - (nx * cx + ny * cy + nz * cz)
+    cx, cy, cz = cx + t * nx, cy + t * ny, cz + t * nz
+    r = 2.0 * size + grow
+    for k in range(4):
+        su = r if (k == 1 or k == 2) else -r
+        sv = r if k >= 2 else -r
+        poly[k, 0] = cx + su * ux + sv * vx
+        poly[k, 1] = cy + su * uy + sv * vy
+        poly[k, 2] = cz + su * uz + sv * vz
+    n = 4
+    for d in range(3):
+        for side in range(2):
+            limit = lo[d] - grow if side == 0 else hi[d] + grow
+            m = 0
+            for i in range(n):
+                j = i + 1 if i + 1 < n else 0
+                vi = (poly[i, d] - limit) if side == 0 else (limit - poly[i, d])
+                vj = (poly[j, d] - limit) if side == 0 else (limit - poly[j, d])
+                if vi >= 0.0:
+                    work[m, 0], work[m, 1], work[m, 2] = poly[i, 0], poly[i, 1], poly[i, 2]
+                    m += 1
+                if (vi >= 0.0) != (vj >= 0.0):
+                    f = vi / (vi - vj)
+                    for q in range(3):
+                        work[m, q] = poly[i, q] + f * (poly[j, q] - poly[i, q])
+                    m += 1
+            for i in range(m):
+                poly[i, 0], poly[i, 1], poly[i, 2] = work[i, 0], work[i, 1], work[i, 2]
+            n = m
+            if n < 3:
+                return 0
+    return n
+
+
+@njit(cache=True)
+def _polygon_area_centroid(poly, n):
+    sx, sy, sz, sa = 0.0, 0.0, 0.0, 0.0
+    for i in range(1, n - 1):
+        ax, ay, az = poly[i, 0] - poly[0, 0], poly[i, 1] - poly[0, 1], poly[i, 2] - poly[0, 2]
+        bx, by, bz = poly[i + 1, 0] - poly[0, 0], poly[i + 1, 1] - poly[0, 1], poly[i + 1, 2] - poly[0, 2]
+        cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+        a = 0.5 * math.sqrt(cx * cx + cy * cy + cz * cz)
+        sx += a * (poly[0, 0] + poly[i, 0] + poly[i + 1, 0]) / 3.0
+        sy += a * (poly[0, 1] + poly[i, 1] + poly[i + 1, 1]) / 3.0
+        sz += a * (poly[0, 2] + poly[i, 2] + poly[i + 1, 2]) / 3.0
+        sa += a
+    if sa <= 0.0:
+        return 0.0, 0.0, 0.0, 0.0
+    return sa, sx / sa, sy / sa, sz / sa
 
 
 @njit(cache=True)
