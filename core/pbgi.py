@@ -67,6 +67,8 @@ class PbgiSettings:
     edge_points: footprint grid per side for texels across an edge or contact;
     lattice_stride, lattice_tolerance: the receivers' adaptive lattice (1: every texel);
     two_sided_targets: open target meshes radiate from their backs too;
+    occluder_receivers: gather bounce light at occluder surfels too (off: their rows keep
+    the light given, their direct light);
     record_budget_bytes: at most this for the weights bounces re-read."""
 
     max_solid_angle: float = DEFAULT_MAX_SOLID_ANGLE
@@ -80,6 +82,7 @@ class PbgiSettings:
     lattice_stride: int = 1
     lattice_tolerance: float = 0.02
     two_sided_targets: bool = False
+    occluder_receivers: bool = True
     record_budget_bytes: int = DEFAULT_RECORD_BUDGET
 
     def validate(self):
@@ -133,7 +136,7 @@ class PbgiScene:
         self.lattices = []  # (target number, TexelLattice, TexelSurface, ContactProbe) still to refine
         self.lattice_steps = []  # core.pbgi_receivers.LatticeStep, in order
         self.records = None  # (offsets (r + 1,), ids (e,) int32, weights (e,) float32)
-        self.recording = None  # chunks of records while rendering
+        self.occluder_count = 0  # receivers [0, occluder_count) are occluder surfels
         self.stats = PbgiStats(surfels=cloud.count, nodes=tree.node_count, receivers=receivers.count,
                                cloud_bytes=cloud.nbytes, tree_bytes=tree.nbytes)
 
@@ -149,7 +152,11 @@ class PbgiScene:
         spacing = texel_spacing(geometry, targets) / float(settings.surfel_density)
         cloud = build_surfel_cloud(geometry, targets, spacing, settings.two_sided_targets)
         t1 = time.perf_counter()
-        parts, lattices = [], []
+        occluders = occluder_receivers(cloud)
+        if not settings.occluder_receivers:
+            occluders = _none_of(occluders)
+        # Occluder receivers come first: AO, which never needs their rows, skips them.
+        parts, lattices = [occluders], []
         row_scale = np.ones(cloud.row_count, np.float32)
         covered_rows = np.zeros(cloud.row_count, bool)
         covered_fill = []
@@ -172,7 +179,6 @@ class PbgiScene:
             covered_rows[start:start + len(free_share)] = ~free
             if not free.all():
                 covered_fill.append((number, targets[number].texels, free))
-        parts.append(occluder_receivers(cloud))
         t2 = time.perf_counter()
         tree = build_tree(cloud, settings.cluster_mode, settings.leaf_size, hidden=covered_rows[cloud.light_row])
         t3 = time.perf_counter()
@@ -181,6 +187,7 @@ class PbgiScene:
         scene.row_scale = row_scale
         scene.covered_fill = covered_fill
         scene.lattices = lattices
+        scene.occluder_count = occluders.count
         scene.stats.seconds.update(cloud=t1 - t0, receivers=t2 - t1, tree=t3 - t2)
         return scene
 
@@ -249,8 +256,15 @@ class PbgiScene:
     def ambient_occlusion(self, distance, should_stop=None):
         """(rows,) float32 AO (1 = unoccluded) within `distance` (≤ 0 or inf: unbounded)."""
         distance = float(distance) if distance and 0 < distance < np.inf else 1e30
-        values = self._evaluate(lambda rec: np.clip(1.0 - self._render(rec, None, None, should_stop, ao_distance=distance)
-                                                    / math.pi, 0.0, 1.0)[:, None], should_stop)
+        def render(rec):
+            # Occluder rows are not asked for: their receivers (first) are skipped.
+            skip = self.occluder_count if rec is self.receivers else 0
+            ao = np.ones((rec.count, 1))
+            covered = self._render(_tail(rec, skip), None, None, None, should_stop, ao_distance=distance)
+            ao[skip:, 0] = np.clip(1.0 - covered / math.pi, 0.0, 1.0)
+            return ao
+
+        values = self._evaluate(render, should_stop)
         return self._rows(values)[:, 0]
 
     def indirect(self, direct, bounces: int, should_stop=None):
@@ -401,6 +415,17 @@ class PbgiScene:
         self._map(item, rec.count, should_stop)
         self.stats.seconds["reread"] = self.stats.seconds.get("reread", 0.0) + time.perf_counter() - t0
         return light / math.pi
+
+
+def _tail(receivers, start):
+    """The receivers from `start` on."""
+    if start == 0:
+        return receivers
+    return Receivers(*(getattr(receivers, f)[start:] for f in ("positions", "normals", "geometric", "row", "weight")))
+
+
+def _none_of(receivers):
+    return _tail(receivers, receivers.count)
 
 
 def targets_of(target_indices, corner_uvs, resolutions, texel_sets):

@@ -51,7 +51,7 @@ DEFAULT_RESOLUTION = 10
 DEFAULT_MAX_SOLID_ANGLE = 0.03
 # Surfels drawn as exact polygons: solid angle above this (sr), or nearer than
 # NEAR_RADII × their radius.
-DEFAULT_NEAR_SOLID_ANGLE = 0.03
+DEFAULT_NEAR_SOLID_ANGLE = 0.0
 DEFAULT_NEAR_RADII = 3.0
 # Sub-samples per pixel side when integrating W_p.
 WEIGHT_SUBSAMPLES = 16
@@ -460,7 +460,10 @@ def _cover_pixels(face, pa, pb, m, res, face_offset, pixel_weight, clamped, take
     if i0 == i1 and j0 == j1:
         # Within one pixel (clamped to the face): its whole area.
         p = base + j0 * res + i0
-        return _deposit_exact(p, _area2(pa, pb, m) * inv_pixel_area, clamped, taken) * pixel_weight[p]
+        area, ca, cb = _area_centroid(pa, pb, m)
+        f = area * inv_pixel_area
+        share = _deposit_exact(p, f, clamped, taken)
+        return share * _partial_weight(face, area, ca, cb, f, pixel_weight[p])
     # Orientation, so the edge functions below are positive inside.
     orient = 0.0
     for k in range(m):
@@ -491,15 +494,45 @@ def _cover_pixels(face, pa, pb, m, res, face_offset, pixel_weight, clamped, take
                     break
             p = base + j * res + i
             if inside:
-                f = 1.0
-            else:
-                d = _clip_axis(ra, rb, c, 1, y0, True, qa, qb)
-                d = _clip_axis(qa, qb, d, 1, y0 + pixel, False, sa, sb)
-                if d < 3:
-                    continue
-                f = _area2(sa, sb, d) * inv_pixel_area
-            weight += _deposit_exact(p, f, clamped, taken) * pixel_weight[p]
+                weight += _deposit_exact(p, 1.0, clamped, taken) * pixel_weight[p]
+                continue
+            d = _clip_axis(ra, rb, c, 1, y0, True, qa, qb)
+            d = _clip_axis(qa, qb, d, 1, y0 + pixel, False, sa, sb)
+            if d < 3:
+                continue
+            area, ca, cb = _area_centroid(sa, sb, d)
+            f = area * inv_pixel_area
+            share = _deposit_exact(p, f, clamped, taken)
+            weight += share * _partial_weight(face, area, ca, cb, f, pixel_weight[p])
     return weight
+
+
+@njit(inline="always")
+def _area_centroid(sa, sb, n):
+    """Area and centroid of a convex polygon (sa, sb)[:n]."""
+    s, cx, cy = 0.0, 0.0, 0.0
+    for i in range(n):
+        j = i + 1 if i + 1 < n else 0
+        cross = sa[i] * sb[j] - sa[j] * sb[i]
+        s += cross
+        cx += (sa[i] + sa[j]) * cross
+        cy += (sb[i] + sb[j]) * cross
+    if abs(s) <= 1e-300:
+        return 0.0, sa[0], sb[0]
+    return abs(0.5 * s), cx / (3.0 * s), cy / (3.0 * s)
+
+
+@njit(inline="always")
+def _partial_weight(face, area, ca, cb, fraction, full_weight):
+    """Weight per unit of pixel coverage for the part of a pixel an exact polygon covers:
+    the cos-weighted solid angle at that part's centroid (cos θ dω = da db / q² on the top
+    face, b da db / q² on the sides, q = 1 + a² + b²), where the pixel's mean would favour
+    the part of a rim pixel the polygon does not reach."""
+    if fraction >= 1.0 - 1e-9 or fraction <= 0.0:
+        return full_weight
+    q = 1.0 + ca * ca + cb * cb
+    density = (1.0 if face == 0 else max(cb, 0.0)) / (q * q)
+    return density * area / fraction
 
 
 @njit(inline="always")
@@ -600,7 +633,8 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
     world_radiance (6·world_size², 3) float32 (world_table), or empty: black world.
     record: keep what each receiver saw.
     Outputs for rows [start, stop): out_light (k, 3) float64 Σ w L, out_world (k, 3)
-    float64 the world's E through uncovered pixels, out_covered (k,) float64 Σ W_p c_p.
+    float64 the world's E through uncovered pixels, out_covered (k,) float64 the
+    cos-weighted solid angle covered (Σ w, and the blocked directions).
     Returns (counts (stop − start,) int64, ids (e,) int32, weights (e,) float32): per
     receiver in order, the elements it saw (see NODE_SLOTS) with weight > 0; empty
     unless record.
@@ -647,6 +681,7 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
         plane_slack = PLANE_SLACK_ULPS * 2.0 ** -23 * max(abs(px), abs(py), abs(pz), 1.0 / 32.0)
         clamped[:] = False
         taken[:] = 0.0
+        blocked = 0.0
         # Directions below the geometric plane of a tilted shading normal are blocked.
         gx, gy, gz = rec_geometric[r, 0], rec_geometric[r, 1], rec_geometric[r, 2]
         if nx * gx + ny * gy + nz * gz < FLAT_COSINE:
@@ -658,6 +693,7 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
                 if wx * gx + wy * gy + wz * gz <= 0.0:
                     clamped[p] = True
                     taken[p] = 1.0
+                    blocked += pixel_weight[p]
         # 1. The cut.
         cut = 0
         stack[0] = 0
@@ -772,6 +808,7 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
         _depth_order(cut_f, cut, bucket_count, order)
         light_r, light_g, light_b = 0.0, 0.0, 0.0
         saw = 0
+        seen = 0.0
         for e in range(cut):
             k = order[e]
             kind, index, element = cut_i[k, 0], cut_i[k, 1], cut_i[k, 2]
@@ -805,6 +842,7 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
                                    qa, qb, ra, rb, sa, sb)
             if w <= 0.0:
                 continue
+            seen += w
             if shade:
                 cr, cg, cb = _element_radiance(element, m_nodes, mode, coeffs, colours, node_area, flat_bins,
                                                surfel_radiance, centroid, px, py, pz)
@@ -820,10 +858,10 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
                 filled += 1
                 saw += 1
         counts[r - start] = saw
-        covered = 0.0
+        # What the elements took (weighted as they were drawn) and the blocked directions.
+        covered = seen + blocked
         open_sum = 0.0
         for p in range(pixels):
-            covered += taken[p] * pixel_weight[p]
             open_sum += max(0.0, 1.0 - taken[p]) * pixel_weight[p]
         wr, wg, wb = 0.0, 0.0, 0.0
         if has_world and open_sum > 0.0:

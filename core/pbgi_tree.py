@@ -45,11 +45,13 @@ MORTON_BITS = 63
 # Clamped-cosine lobe in SH, band by band (Funk–Hecke): π, 2π/3, π/4.
 SH_BAND_SCALE = (np.pi, 2.0 * np.pi / 3.0, np.pi / 4.0)
 # 'bins': surfels of one bin are coplanar when their normals agree to this cosine and their
-# plane offsets to this fraction of the node's radius; such a bin is drawn as its plane
-# inside the bin's bounds unless that polygon exceeds the bin's area by this factor.
+# plane offsets to this fraction of the node's radius; such a bin is drawn as the convex
+# hull of its surfels' corners unless that hull exceeds the bin's area by this factor, with
+# at most this many corners (what the raster's polygon buffers hold after clipping).
 FLAT_COSINE = 1.0 - 1e-6
 PLANE_TOLERANCE = 1e-4
 FLAT_AREA_EXCESS = 1.25
+MAX_HULL_CORNERS = 12
 # 'mean': below this |Σ a n| / A the node's normal is meaningless and it shows A/4 from
 # every side (blended linearly above it up to 1).
 MEAN_NORMAL_FLOOR = 1e-3
@@ -70,8 +72,8 @@ class SurfelTree:
     cluster_areas: (n,) float32 the surfels' areas as their clusters count them (0: hidden).
     box_lo, box_hi: (m, 3) float32 tight bounds of each node's polygons.
     Flat bins ('bins' mode): flat_bins (m,) uint8, bit b set when the surfels of bin b are
-    coplanar; each such bin is drawn as one polygon, its plane clipped to the bin's tight
-    bounds (node_polygon_offsets (m + 1,) int64 into polygon_bin (P,) int8 and
+    coplanar; each such bin is drawn as one polygon, the convex hull of its surfels'
+    corners (node_polygon_offsets (m + 1,) int64 into polygon_bin (P,) int8 and
     polygon_corner_offsets (P + 1,) int64 into polygon_corners (C, 3) float32).
     """
 
@@ -164,7 +166,8 @@ def build_tree(cloud, mode: str = DEFAULT_MODE, leaf_size: int = DEFAULT_LEAF_SI
         (tree.flat_bins, tree.node_polygon_offsets, tree.polygon_bin, tree.polygon_corner_offsets,
          tree.polygon_corners) = _flat_bin_polygons(tree.first_child, tree.child_count, tree.start, tree.count,
                                                     tree.positions, tree.normals, tree.cluster_areas, tree.radius,
-                                                    tree.polygon_offsets, tree.polygon_vertices, tree.area_coeffs)
+                                                    tree.polygon_offsets, tree.polygon_vertices, tree.area_coeffs,
+                                                    float(FLAT_AREA_EXCESS))
     else:
         tree.flat_bins = np.zeros(m, np.uint8)
         tree.node_polygon_offsets = np.zeros(m + 1, np.int64)
@@ -373,21 +376,29 @@ def _node_boxes(first_child, child_count, start, count, offsets, vertices, lo, h
 
 @njit(cache=True)
 def _flat_bin_polygons(first_child, child_count, start, count, positions, normals, areas, radius, offsets, vertices,
-                       coeffs):
+                       coeffs, area_excess):
     """Per node and normal bin: whether its (visible) surfels are coplanar, and if so the
-    polygon of their plane inside their tight bounds (see SurfelTree).  A bin whose polygon
-    is larger than FLAT_AREA_EXCESS × its area (a sparse strip across the cell) is not
-    drawn flat; one slightly larger is shrunk about its centroid to the bin's area."""
+    convex hull of their corners in that plane (see SurfelTree).  A bin whose hull exceeds
+    area_excess × its area (an L-shaped piece, a sparse strip) is not drawn flat;
+    hulls of more than MAX_HULL_CORNERS corners are reduced by dropping the corners that
+    add least area.  Children come after parents, so a node's hull is the hull of its
+    children's (only hulls are kept)."""
     m = first_child.shape[0]
     has = np.zeros((m, 6), np.bool_)
     flat = np.zeros((m, 6), np.bool_)
     normal = np.zeros((m, 6, 3))
     offset = np.zeros((m, 6))
-    lo = np.full((m, 6, 3), np.inf)
-    hi = np.full((m, 6, 3), -np.inf)
+    hull_start = np.full((m, 6), -1, np.int64)
+    hull_count = np.zeros((m, 6), np.int64)
+    store = np.empty((max(16, 8 * m), 2))
+    stored = 0
+    points = np.empty((64, 2))
+    hull = np.empty((64, 2))
     for node in range(m - 1, -1, -1):
         tol = PLANE_TOLERANCE * max(radius[node], 1e-30)
-        if first_child[node] < 0:
+        leaf = first_child[node] < 0
+        # Coplanarity per bin.
+        if leaf:
             for i in range(start[node], start[node] + count[node]):
                 if areas[i] <= 0.0:
                     continue
@@ -402,10 +413,6 @@ def _flat_bin_polygons(first_child, child_count, start, count, positions, normal
                     same = nx * normal[node, b, 0] + ny * normal[node, b, 1] + nz * normal[node, b, 2]
                     if same < FLAT_COSINE or abs(o - offset[node, b]) > tol:
                         flat[node, b] = False
-                for v in range(offsets[i], offsets[i + 1]):
-                    for d in range(3):
-                        lo[node, b, d] = min(lo[node, b, d], vertices[v, d])
-                        hi[node, b, d] = max(hi[node, b, d], vertices[v, d])
         else:
             for c in range(first_child[node], first_child[node] + child_count[node]):
                 for b in range(6):
@@ -420,14 +427,47 @@ def _flat_bin_polygons(first_child, child_count, start, count, positions, normal
                                 + normal[c, b, 2] * normal[node, b, 2])
                         if not flat[c, b] or same < FLAT_COSINE or abs(offset[c, b] - offset[node, b]) > tol:
                             flat[node, b] = False
-                    for d in range(3):
-                        lo[node, b, d] = min(lo[node, b, d], lo[c, b, d])
-                        hi[node, b, d] = max(hi[node, b, d], hi[c, b, d])
+        # Hulls of flat bins, in the plane's (u, v) coordinates.
+        for b in range(6):
+            if not (has[node, b] and flat[node, b]):
+                continue
+            ux, uy, uz, vx, vy, vz = _plane_axes(normal[node, b, 0], normal[node, b, 1], normal[node, b, 2])
+            n = 0
+            if leaf:
+                for i in range(start[node], start[node] + count[node]):
+                    if areas[i] <= 0.0 or _normal_bin(normals[i, 0], normals[i, 1], normals[i, 2]) != b:
+                        continue
+                    for v in range(offsets[i], offsets[i + 1]):
+                        if n == points.shape[0]:
+                            points = _grow_points(points)
+                            hull = np.empty_like(points)
+                        points[n, 0] = ux * vertices[v, 0] + uy * vertices[v, 1] + uz * vertices[v, 2]
+                        points[n, 1] = vx * vertices[v, 0] + vy * vertices[v, 1] + vz * vertices[v, 2]
+                        n += 1
+            else:
+                for c in range(first_child[node], first_child[node] + child_count[node]):
+                    if not has[c, b]:
+                        continue
+                    for k in range(hull_start[c, b], hull_start[c, b] + hull_count[c, b]):
+                        if n == points.shape[0]:
+                            points = _grow_points(points)
+                            hull = np.empty_like(points)
+                        points[n, 0], points[n, 1] = store[k, 0], store[k, 1]
+                        n += 1
+            h = _convex_hull(points, n, hull)
+            h = _reduce_hull(hull, h, MAX_HULL_CORNERS)
+            while stored + h > store.shape[0]:
+                bigger = np.empty((2 * store.shape[0], 2))
+                bigger[:stored] = store[:stored]
+                store = bigger
+            hull_start[node, b] = stored
+            hull_count[node, b] = h
+            for k in range(h):
+                store[stored + k, 0], store[stored + k, 1] = hull[k, 0], hull[k, 1]
+            stored += h
     # Polygons (two passes: count, fill).
     mask = np.zeros(m, np.uint8)
     node_offsets = np.zeros(m + 1, np.int64)
-    poly = np.empty((16, 3))
-    work = np.empty((16, 3))
     total_p, total_c = 0, 0
     out_bin = np.empty(0, np.int8)
     out_corner_offsets = np.zeros(1, np.int64)
@@ -441,96 +481,114 @@ def _flat_bin_polygons(first_child, child_count, start, count, positions, normal
         for node in range(m):
             node_offsets[node] = total_p
             for b in range(6):
-                if not (has[node, b] and flat[node, b]):
+                h = hull_count[node, b]
+                if not (has[node, b] and flat[node, b]) or h < 3:
                     continue
-                n_corners = _plane_in_box(normal[node, b], offset[node, b], lo[node, b], hi[node, b], poly, work)
-                if n_corners < 3:
-                    continue
-                # The bin's area (|Σ a n| of a flat bin) against the polygon's.
+                # The bin's area (|Σ a n| of a flat bin) against the hull's.
                 area_bin = math.sqrt(coeffs[node, 3 * b] ** 2 + coeffs[node, 3 * b + 1] ** 2
                                      + coeffs[node, 3 * b + 2] ** 2)
-                area_poly, gx, gy, gz = _polygon_area_centroid(poly, n_corners)
-                if area_poly <= 0.0 or area_poly > FLAT_AREA_EXCESS * area_bin:
+                area_hull = 0.0
+                k0 = hull_start[node, b]
+                for k in range(h):
+                    kk = k0 + (k + 1) % h
+                    area_hull += store[k0 + k, 0] * store[kk, 1] - store[kk, 0] * store[k0 + k, 1]
+                area_hull = 0.5 * abs(area_hull)
+                if area_hull <= 0.0 or area_hull > area_excess * area_bin:
                     continue
                 if fill == 1:
                     mask[node] |= np.uint8(1 << b)
                     out_bin[total_p] = b
-                    shrink = math.sqrt(min(1.0, area_bin / area_poly))
-                    for k in range(n_corners):
-                        out_corners[total_c + k, 0] = gx + shrink * (poly[k, 0] - gx)
-                        out_corners[total_c + k, 1] = gy + shrink * (poly[k, 1] - gy)
-                        out_corners[total_c + k, 2] = gz + shrink * (poly[k, 2] - gz)
-                    out_corner_offsets[total_p + 1] = total_c + n_corners
+                    nx, ny, nz = normal[node, b, 0], normal[node, b, 1], normal[node, b, 2]
+                    ux, uy, uz, vx, vy, vz = _plane_axes(nx, ny, nz)
+                    o = offset[node, b]
+                    for k in range(h):
+                        a, c = store[k0 + k, 0], store[k0 + k, 1]
+                        out_corners[total_c + k, 0] = a * ux + c * vx + o * nx
+                        out_corners[total_c + k, 1] = a * uy + c * vy + o * ny
+                        out_corners[total_c + k, 2] = a * uz + c * vz + o * nz
+                    out_corner_offsets[total_p + 1] = total_c + h
                 total_p += 1
-                total_c += n_corners
+                total_c += h
         node_offsets[m] = total_p
     return mask, node_offsets, out_bin, out_corner_offsets, out_corners
 
 
 @njit(cache=True)
-def _plane_in_box(normal, offset, lo, hi, poly, work):
-    """Corners (into poly) of the plane normal · x = offset inside the box [lo, hi] (grown
-    by a hair so pieces lying on its faces stay), counter-clockwise about the normal."""
-    nx, ny, nz = normal[0], normal[1], normal[2]
-    sign = 1.0 if nz >= 0.0 else -1.0
-    a = -1.0 / (sign + nz)
-    b = nx * ny * a
-    ux, uy, uz = 1.0 + sign * nx * nx * a, sign * b, -sign * nx
-    vx, vy, vz = b, sign + ny * ny * a, -ny
-    size = 0.0
-    for d in range(3):
-        size = max(size, hi[d] - lo[d])
-    grow = 1e-6 * size + 1e-12
-    cx, cy, cz = 0.5 * (lo[0] + hi[0]), 0.5 * (lo[1] + hi[1]), 0.5 * (lo[2] + hi[2])
-    t = offset - (nx * cx + ny * cy + nz * cz)
-    cx, cy, cz = cx + t * nx, cy + t * ny, cz + t * nz
-    r = 2.0 * size + grow
-    for k in range(4):
-        su = r if (k == 1 or k == 2) else -r
-        sv = r if k >= 2 else -r
-        poly[k, 0] = cx + su * ux + sv * vx
-        poly[k, 1] = cy + su * uy + sv * vy
-        poly[k, 2] = cz + su * uz + sv * vz
-    n = 4
-    for d in range(3):
-        for side in range(2):
-            limit = lo[d] - grow if side == 0 else hi[d] + grow
-            m = 0
-            for i in range(n):
-                j = i + 1 if i + 1 < n else 0
-                vi = (poly[i, d] - limit) if side == 0 else (limit - poly[i, d])
-                vj = (poly[j, d] - limit) if side == 0 else (limit - poly[j, d])
-                if vi >= 0.0:
-                    work[m, 0], work[m, 1], work[m, 2] = poly[i, 0], poly[i, 1], poly[i, 2]
-                    m += 1
-                if (vi >= 0.0) != (vj >= 0.0):
-                    f = vi / (vi - vj)
-                    for q in range(3):
-                        work[m, q] = poly[i, q] + f * (poly[j, q] - poly[i, q])
-                    m += 1
-            for i in range(m):
-                poly[i, 0], poly[i, 1], poly[i, 2] = work[i, 0], work[i, 1], work[i, 2]
-            n = m
-            if n < 3:
-                return 0
-    return n
+def _grow_points(points):
+    out = np.empty((2 * points.shape[0], 2))
+    out[:points.shape[0]] = points
+    return out
 
 
 @njit(cache=True)
-def _polygon_area_centroid(poly, n):
-    sx, sy, sz, sa = 0.0, 0.0, 0.0, 0.0
-    for i in range(1, n - 1):
-        ax, ay, az = poly[i, 0] - poly[0, 0], poly[i, 1] - poly[0, 1], poly[i, 2] - poly[0, 2]
-        bx, by, bz = poly[i + 1, 0] - poly[0, 0], poly[i + 1, 1] - poly[0, 1], poly[i + 1, 2] - poly[0, 2]
-        cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
-        a = 0.5 * math.sqrt(cx * cx + cy * cy + cz * cz)
-        sx += a * (poly[0, 0] + poly[i, 0] + poly[i + 1, 0]) / 3.0
-        sy += a * (poly[0, 1] + poly[i, 1] + poly[i + 1, 1]) / 3.0
-        sz += a * (poly[0, 2] + poly[i, 2] + poly[i + 1, 2]) / 3.0
-        sa += a
-    if sa <= 0.0:
-        return 0.0, 0.0, 0.0, 0.0
-    return sa, sx / sa, sy / sa, sz / sa
+def _plane_axes(nx, ny, nz):
+    """Duff et al.'s tangent and bitangent of a unit normal."""
+    sign = 1.0 if nz >= 0.0 else -1.0
+    a = -1.0 / (sign + nz)
+    b = nx * ny * a
+    return 1.0 + sign * nx * nx * a, sign * b, -sign * nx, b, sign + ny * ny * a, -ny
+
+
+@njit(cache=True)
+def _convex_hull(points, n, hull):
+    """Andrew's monotone chain over points[:n] (2D); writes the hull counter-clockwise into
+    hull and returns its corner count (collinear points dropped)."""
+    if n < 3:
+        for k in range(n):
+            hull[k, 0], hull[k, 1] = points[k, 0], points[k, 1]
+        return n
+    order = np.argsort(points[:n, 0] + 1e-9 * points[:n, 1])
+    # Sort by (x, y) exactly: the perturbed key orders ties by y.
+    xs = points[:n, 0][order]
+    ys = points[:n, 1][order]
+    k = 0
+    for i in range(n):
+        while k >= 2 and ((hull[k - 1, 0] - hull[k - 2, 0]) * (ys[i] - hull[k - 2, 1])
+                          - (hull[k - 1, 1] - hull[k - 2, 1]) * (xs[i] - hull[k - 2, 0])) <= 0.0:
+            k -= 1
+        hull[k, 0], hull[k, 1] = xs[i], ys[i]
+        k += 1
+    lower = k + 1
+    for i in range(n - 2, -1, -1):
+        while k >= lower and ((hull[k - 1, 0] - hull[k - 2, 0]) * (ys[i] - hull[k - 2, 1])
+                              - (hull[k - 1, 1] - hull[k - 2, 1]) * (xs[i] - hull[k - 2, 0])) <= 0.0:
+            k -= 1
+        hull[k, 0], hull[k, 1] = xs[i], ys[i]
+        k += 1
+    return k - 1
+
+
+@njit(cache=True)
+def _reduce_hull(hull, h, limit):
+    """Cut corners off a convex hull (counter-clockwise) until at most `limit` remain, by
+    growing it: an edge is replaced by the meeting point of its neighbours' lines, the
+    edge whose replacement adds least area first.  The polygon still contains every
+    surfel (dropping corners inward would open gaps between clusters)."""
+    while h > limit:
+        best, which, bx, by = np.inf, -1, 0.0, 0.0
+        for k in range(h):
+            p0, p1, p2, p3 = (k - 1) % h, k, (k + 1) % h, (k + 2) % h
+            d1x, d1y = hull[p1, 0] - hull[p0, 0], hull[p1, 1] - hull[p0, 1]
+            d2x, d2y = hull[p3, 0] - hull[p2, 0], hull[p3, 1] - hull[p2, 1]
+            det = d1x * d2y - d1y * d2x
+            if det <= 1e-300:
+                continue  # the neighbours' lines do not meet beyond the edge
+            ex, ey = hull[p2, 0] - hull[p1, 0], hull[p2, 1] - hull[p1, 1]
+            t = (ex * d2y - ey * d2x) / det
+            if t < 0.0:
+                continue
+            x, y = hull[p1, 0] + t * d1x, hull[p1, 1] + t * d1y
+            area = abs((x - hull[p1, 0]) * ey - (y - hull[p1, 1]) * ex)
+            if area < best:
+                best, which, bx, by = area, k, x, y
+        if which < 0:
+            break
+        hull[which, 0], hull[which, 1] = bx, by
+        drop = (which + 1) % h
+        for k in range(drop, h - 1):
+            hull[k, 0], hull[k, 1] = hull[k + 1, 0], hull[k + 1, 1]
+        h -= 1
+    return h
 
 
 @njit(cache=True)
