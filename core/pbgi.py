@@ -24,6 +24,7 @@ texel, radiate their uncovered neighbours' light.
 Typical use (the pipeline's):
 
     scene = PbgiScene.build(geometry, targets, surfaces, settings, contact_states, probes)
+    scene.progress = <callable(done, total) per render>          # optional
     light_at_occluders = <direct light (E/π) at scene.occluder_points()>
     direct = scene.light_vector([per-target (k, 3) direct E/π], light_at_occluders)
     indirect = scene.indirect(direct, bounces)            # (rows, 3) E/π
@@ -41,7 +42,7 @@ from .dilate import dilate
 from .errors import BakeCancelled
 from .pbgi_points import TargetTexels, build_surfel_cloud, texel_spacing
 from .pbgi_raster import (DEFAULT_MAX_SOLID_ANGLE, DEFAULT_NEAR_RADII, DEFAULT_NEAR_SOLID_ANGLE, DEFAULT_RESOLUTION,
-                          micro_buffer, render_range, reread_range, world_table)
+                          micro_buffer, radiance_table, render_range, reread_range, world_table)
 from .pbgi_receivers import (MIN_FREE_SHARE, Receivers, TexelLattice, concat_receivers, interior_texels,
                              occluder_receivers, texel_receivers)
 from .pbgi_tree import DEFAULT_LEAF_SIZE, DEFAULT_MODE, build_tree, kernel_arrays, node_radiance, tree_surfel_radiance
@@ -62,7 +63,8 @@ class PbgiSettings:
     """max_solid_angle: sr a cluster's bounding sphere may subtend and be drawn whole;
     raster_resolution: hemicube pixels per face side (even); surfel_density: occluder
     surfels per texel edge (spacing = the targets' texel size / density); cluster_mode:
-    core.pbgi_tree's 'bins', 'sh' or 'mean'; leaf_size: surfels per octree leaf;
+    core.pbgi_tree's 'bins', 'sh' or 'mean'; leaf_size: surfels per octree leaf; tree_bits:
+    3 an octree, 1 a binary tree over the same Morton codes;
     near_solid_angle, near_radii: when a surfel is drawn as its exact polygon (0: always);
     edge_points: footprint grid per side for texels across an edge or contact;
     lattice_stride, lattice_tolerance: the receivers' adaptive lattice (1: every texel);
@@ -76,11 +78,12 @@ class PbgiSettings:
     surfel_density: float = 1.0
     cluster_mode: str = DEFAULT_MODE
     leaf_size: int = DEFAULT_LEAF_SIZE
+    tree_bits: int = 3
     near_solid_angle: float = DEFAULT_NEAR_SOLID_ANGLE
     near_radii: float = DEFAULT_NEAR_RADII
     edge_points: int = 2
-    lattice_stride: int = 1
-    lattice_tolerance: float = 0.02
+    lattice_stride: int = 4
+    lattice_tolerance: float = 0.05
     two_sided_targets: bool = False
     occluder_receivers: bool = True
     record_budget_bytes: int = DEFAULT_RECORD_BUDGET
@@ -95,6 +98,8 @@ class PbgiSettings:
             raise ValueError(f"surfel density must be > 0 (got {self.surfel_density})")
         if int(self.leaf_size) < 1:
             raise ValueError(f"leaf size must be ≥ 1 (got {self.leaf_size})")
+        if int(self.tree_bits) not in (1, 3):
+            raise ValueError(f"tree bits must be 1 (binary) or 3 (octree) (got {self.tree_bits})")
         if int(self.edge_points) < 1:
             raise ValueError(f"edge points must be ≥ 1 (got {self.edge_points})")
         stride = int(self.lattice_stride)
@@ -137,6 +142,7 @@ class PbgiScene:
         self.lattice_steps = []  # core.pbgi_receivers.LatticeStep, in order
         self.records = None  # (offsets (r + 1,), ids (e,) int32, weights (e,) float32)
         self.occluder_count = 0  # receivers [0, occluder_count) are occluder surfels
+        self.progress = None  # callable(done receivers, receivers of this render), or None
         self.stats = PbgiStats(surfels=cloud.count, nodes=tree.node_count, receivers=receivers.count,
                                cloud_bytes=cloud.nbytes, tree_bytes=tree.nbytes)
 
@@ -180,7 +186,8 @@ class PbgiScene:
             if not free.all():
                 covered_fill.append((number, targets[number].texels, free))
         t2 = time.perf_counter()
-        tree = build_tree(cloud, settings.cluster_mode, settings.leaf_size, hidden=covered_rows[cloud.light_row])
+        tree = build_tree(cloud, settings.cluster_mode, settings.leaf_size, int(settings.tree_bits),
+                          hidden=covered_rows[cloud.light_row])
         t3 = time.perf_counter()
         scene = cls(cloud, tree, micro_buffer(settings.raster_resolution), concat_receivers(parts), settings,
                     threads)
@@ -267,6 +274,21 @@ class PbgiScene:
         values = self._evaluate(render, should_stop)
         return self._rows(values)[:, 0]
 
+    def irradiance_at(self, positions, normals, light, with_emission=False, world=None, geometric=None,
+                      should_stop=None):
+        """(p, 3) float32 E/π at arbitrary points (p, 3) float32 scene space with unit
+        shading normals (p, 3) (geometric: their face normals, default the same): what a
+        cache record computes with PBGI.  Light and world as gather; nothing is kept."""
+        positions = np.ascontiguousarray(positions, np.float32)
+        normals = np.ascontiguousarray(normals, np.float32)
+        geometric = normals if geometric is None else np.ascontiguousarray(geometric, np.float32)
+        points = Receivers(positions, normals, geometric, np.zeros(len(positions), np.int64),
+                           np.ones(len(positions), np.float32))
+        radiance = self.cloud.radiance(self.surfel_light(light), with_emission)
+        values = self._render(points, node_radiance(self.tree, radiance), tree_surfel_radiance(self.tree, radiance),
+                              world, should_stop)
+        return values.astype(np.float32)
+
     def indirect(self, direct, bounces: int, should_stop=None):
         """(rows, 3) float32 indirect light I_bounces (E/π) from the direct light B_0 =
         direct (rows, 3): B_k = direct + I_k, I_k = gather(B_{k−1})."""
@@ -335,13 +357,20 @@ class PbgiScene:
                 return None
             return func(*items[index])
 
+        done = 0
         if self.threads > 1 and len(items) > 1:
             with ThreadPoolExecutor(self.threads) as pool:
                 for index, value in enumerate(pool.map(run, range(len(items)))):
                     results[index] = value
+                    done += items[index][1] - items[index][0]
+                    if self.progress is not None:
+                        self.progress(done, count)
         else:
             for index in range(len(items)):
                 results[index] = run(index)
+                done += items[index][1] - items[index][0]
+                if self.progress is not None:
+                    self.progress(done, count)
         if should_stop is not None and should_stop():
             raise BakeCancelled("bake cancelled")
         return results
@@ -408,9 +437,10 @@ class PbgiScene:
         tree, rec = self.tree, self.receivers
         light = np.zeros((rec.count, 3))
         nodes, _, _ = kernel_arrays(tree)
+        table = radiance_table(colours, surfel)
 
         def item(start, stop):
-            reread_range(start, stop, offsets, ids, weights, rec.positions, nodes, tree.mode, colours, surfel, light)
+            reread_range(start, stop, offsets, ids, weights, rec.positions, nodes, tree.mode, colours, table, light)
 
         self._map(item, rec.count, should_stop)
         self.stats.seconds["reread"] = self.stats.seconds.get("reread", 0.0) + time.perf_counter() - t0

@@ -4,30 +4,30 @@ The hemicube sits on the receiver's shading normal: a top face of R × R pixels 
 half side faces of R × R/2 (R even), 3R² pixels covering the hemisphere exactly.  Each
 pixel p has its cosine-weighted solid angle W_p (Σ W_p = π), so
 
-    E = Σ_p W_p L_p        and        AO = 1 − Σ_p W_p c_p / π
+    E = Σ_p W_p L_p        and        AO = 1 − (Σ_p W_p c_p) / π
 
-for pixel radiance L_p and coverage c_p ∈ [0, 1].  Per receiver:
+for pixel radiance L_p and coverage c_p.  Per receiver:
 
 1. *Cut*: the tree is walked from the root.  A node whose bounding sphere lies below the
    receiver's tangent plane is skipped; one whose bounding sphere subtends less than
    `max_solid_angle` (π r² / d²) is kept whole; a leaf whose sphere is larger gives its
    surfels one by one; otherwise its children are visited.  Surfels facing away (or seen
    edge-on: the receiver's own plane) are culled.
-2. The cut is sorted by distance and drawn front to back: each element adds coverage
-   min(f, 1 − c_p) to the pixels it overlaps (f its own coverage of the pixel), so nearer
-   elements hide farther ones and no pixel counts more than once.
-   * Clusters and mid-field surfels: an axis-aligned square of equal solid angle (the
-     node's projected area toward the receiver / d²) in the face's plane, box-filtered
-     against the pixels.  Squares crossing a face's edge are drawn on every face they
-     reach, each clipped to its own face.
-   * Near-field surfels (solid angle above `near_solid_angle` or nearer than
-     `near_radii` of their radii): the surfel's exact polygon, clipped to each face's
-     pyramid and projected onto its plane (straight edges stay straight), with each
-     pixel's covered fraction computed exactly.  Surfels tile their surfaces, so a near
-     wall has neither gaps (leaks) nor overlaps (no enlarged disks: no over-occlusion at
-     convex edges).
-3. Each drawn element's weight w = Σ_p added coverage × W_p is what the receiver saw of
-   it: E = Σ w L(element) + the world through the uncovered pixels.  Kept per receiver
+2. The cut is sorted by distance (a counting sort on log depth) and drawn front to back.
+   * A whole node draws each of its flat normal bins as an exact polygon (the convex hull
+     of the bin's pieces, core.pbgi_tree), and its curved bins as one square of their
+     projected area toward the receiver / d², box-filtered against the pixels (squares
+     crossing a face's edge are drawn on the faces they reach, each clipped to its own).
+   * A surfel is drawn as its exact polygon (or, beyond `near_solid_angle` and
+     `near_radii`, as a square).
+   Exact polygons are clipped to each face's pyramid and projected onto its plane
+   (straight edges stay straight); each pixel takes its exactly covered fraction, clamped
+   so that no pixel is covered more than once and nearer polygons hide farther ones.  The
+   pieces of a surface tile it, so a near wall has neither gaps (leaks) nor overlaps (no
+   enlarged disks: no over-occlusion at convex edges).  Squares do not tile, so a pixel's
+   first *layer* of touching squares sums unclamped (see _deposit).
+3. Each drawn element's weight w = Σ_p its share of p × W_p is what the receiver saw of
+   it: E = Σ w L(element) + the world through what is left open.  Kept per receiver
    (`record`), later bounces re-read E from new radiance without drawing again.
 
 Directions below a tilted shading normal's geometric plane are covered from the start
@@ -170,11 +170,6 @@ def _frame(nx, ny, nz):
     a = -1.0 / (sign + nz)
     b = nx * ny * a
     return (1.0 + sign * nx * nx * a, sign * b, -sign * nx), (b, sign + ny * ny * a, -ny)
-
-
-@njit(inline="always")
-def _face_bounds(face):
-    return (-1.0 if face == 0 else 0.0), (1.0 if face == 0 else 0.5)
 
 
 @njit(inline="always")
@@ -610,9 +605,11 @@ def _node_radiance(mode, coeffs, colours, node, area, wx, wy, wz, skip):
 # What a cut element is: a node's curved bins as one square, a node's flat bin as its
 # polygon, a surfel as a square, a surfel as its exact polygon.
 KIND_NODE_SQUARE, KIND_NODE_POLYGON, KIND_SURFEL_SQUARE, KIND_SURFEL_POLYGON = 0, 1, 2, 3
-# Element ids in records: 7 · node + bin for a node's flat bin, 7 · node + 6 for its square,
-# 7 · nodes + surfel for surfels.
-NODE_SLOTS = 7
+# Element ids in records index a per-bounce radiance table (radiance_table): 6 · node +
+# bin for a node's flat bin, 6 · nodes + surfel for a surfel; ids from 6 · nodes + surfels
+# on are a node's square (node = id − 6 · nodes − surfels), whose radiance depends on the
+# direction it is seen from.
+NODE_SLOTS = 6
 
 
 @njit(cache=True, nogil=True)
@@ -644,6 +641,7 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
     s_pos, s_normal, s_area, s_radius, poly_offsets, poly_vertices = tree_surfels
     node_polygons, polygon_bin, corner_offsets, corners = tree_polygons
     m_nodes = first_child.shape[0]
+    square_base = NODE_SLOTS * m_nodes + s_pos.shape[0]
     pixels = pixel_weight.shape[0]
     clamped = np.zeros(pixels, np.bool_)
     taken = np.zeros(pixels)
@@ -747,7 +745,7 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
                         p_q = px if q == 0 else (py if q == 1 else pz)
                         low += (0.5 * (box_lo[node, q] + box_hi[node, q]) - p_q) * n_q
                         low -= 0.5 * (box_hi[node, q] - box_lo[node, q]) * abs(n_q)
-                    cut_i[cut, 0], cut_i[cut, 1], cut_i[cut, 2] = KIND_NODE_SQUARE, node, NODE_SLOTS * node + 6
+                    cut_i[cut, 0], cut_i[cut, 1], cut_i[cut, 2] = KIND_NODE_SQUARE, node, square_base + node
                     cut_f[cut, 0], cut_f[cut, 1], cut_f[cut, 2], cut_f[cut, 3] = dist, lx, ly, lz
                     cut_f[cut, 4] = solid
                     cut_f[cut, 5] = 1.0 if low >= -plane_slack else 0.0
@@ -889,18 +887,36 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
 def _element_radiance(element, m_nodes, mode, coeffs, colours, node_area, flat_bins, surfel_radiance, centroid, px,
                       py, pz):
     """RGB radiance of a recorded element (see NODE_SLOTS) toward the receiver at p."""
-    if element >= NODE_SLOTS * m_nodes:
+    n_surfels = surfel_radiance.shape[0]
+    if element < NODE_SLOTS * m_nodes:
+        node = element // NODE_SLOTS
+        slot = element - NODE_SLOTS * node
+        return colours[node, slot, 0], colours[node, slot, 1], colours[node, slot, 2]
+    if element < NODE_SLOTS * m_nodes + n_surfels:
         i = element - NODE_SLOTS * m_nodes
         return surfel_radiance[i, 0], surfel_radiance[i, 1], surfel_radiance[i, 2]
-    node = element // NODE_SLOTS
-    slot = element - NODE_SLOTS * node
-    if slot < 6:
-        return colours[node, slot, 0], colours[node, slot, 1], colours[node, slot, 2]
+    return _square_radiance(element - NODE_SLOTS * m_nodes - n_surfels, mode, coeffs, colours, node_area, flat_bins,
+                            centroid, px, py, pz)
+
+
+@njit(inline="always")
+def _square_radiance(node, mode, coeffs, colours, node_area, flat_bins, centroid, px, py, pz):
+    """Radiance of a node's square (its curved bins) toward the receiver at p."""
     ux = px - centroid[node, 0]
     uy = py - centroid[node, 1]
     uz = pz - centroid[node, 2]
     inv = 1.0 / math.sqrt(ux * ux + uy * uy + uz * uz)
     return _node_radiance(mode, coeffs, colours, node, node_area, ux * inv, uy * inv, uz * inv, flat_bins[node])
+
+
+def radiance_table(colours, surfel_radiance):
+    """(6 · nodes + surfels, 3) float32: the radiance of every recorded element but the
+    squares, for reread_range (colours of flat bins, then surfels)."""
+    nodes = colours.shape[0]
+    flat = np.zeros((nodes, NODE_SLOTS, 3), np.float32)
+    slots = min(NODE_SLOTS, colours.shape[1])
+    flat[:, :slots] = colours[:, :slots]
+    return np.concatenate([flat.reshape(-1, 3), np.asarray(surfel_radiance, np.float32)])
 
 
 @njit(inline="always")
@@ -978,43 +994,28 @@ def _grow_rows_f(a, size):
     return out
 
 
-@njit(cache=True)
-def _grow_b(a, size):
-    out = np.empty(size, np.bool_)
-    out[:a.shape[0]] = a
-    return out
-
-
-@njit(cache=True)
-def _grow_f(a, size):
-    out = np.empty(size)
-    out[:a.shape[0]] = a
-    return out
-
-
-@njit(cache=True)
-def _grow_f2(a, size):
-    out = np.empty((size, 3))
-    out[:a.shape[0]] = a
-    return out
-
-
 @njit(cache=True, nogil=True)
-def reread_range(start, stop, offsets, ids, weights, rec_pos, tree_nodes, mode, colours, surfel_radiance, out_light):
+def reread_range(start, stop, offsets, ids, weights, rec_pos, tree_nodes, mode, colours, table, out_light):
     """E = Σ w L per receiver [start, stop) from recorded elements (offsets (k + 1,) int64
-    into ids (e,) int32 / weights (e,) float32), with this bounce's node colours and surfel
-    radiance (tree order): out_light (k, 3) float64."""
+    into ids (e,) int32 / weights (e,) float32), with this bounce's radiance table
+    (radiance_table) and node colours (for squares): out_light (k, 3) float64."""
     (first_child, child_count, node_start, node_count, centroid, radius, node_area, coeffs, box_lo, box_hi,
      flat_bins) = tree_nodes
-    m_nodes = first_child.shape[0]
+    rows = table.shape[0]
     for r in range(start, stop):
         lr, lg, lb = 0.0, 0.0, 0.0
         px, py, pz = np.float64(rec_pos[r, 0]), np.float64(rec_pos[r, 1]), np.float64(rec_pos[r, 2])
         for e in range(offsets[r], offsets[r + 1]):
             w = np.float64(weights[e])
-            cr, cg, cb = _element_radiance(ids[e], m_nodes, mode, coeffs, colours, node_area, flat_bins,
-                                           surfel_radiance, centroid, px, py, pz)
-            lr += w * cr
-            lg += w * cg
-            lb += w * cb
+            element = ids[e]
+            if element < rows:
+                lr += w * table[element, 0]
+                lg += w * table[element, 1]
+                lb += w * table[element, 2]
+            else:
+                cr, cg, cb = _square_radiance(element - rows, mode, coeffs, colours, node_area, flat_bins, centroid,
+                                              px, py, pz)
+                lr += w * cr
+                lg += w * cg
+                lb += w * cb
         out_light[r, 0], out_light[r, 1], out_light[r, 2] = lr, lg, lb

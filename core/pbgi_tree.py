@@ -22,7 +22,9 @@ the centroid, and a directional description of how much area it shows toward a d
 * 'bins' (the default): surfels binned by their normal's dominant axis (±x, ±y, ±z), a
   vector Σ a n and a mean radiance per bin; shows Σ_b max(0, N_b · ω) and radiates
   Σ_b max(0, N_b · ω) L_b.  Exact wherever each bin is flat (rooms, boxes, their edges), a
-  lower bound of the true area otherwise, never undefined.
+  lower bound of the true area otherwise, never undefined.  A bin whose surfels are
+  coplanar is moreover drawn as a polygon, the convex hull of its surfels' corners: the
+  raster then has the cluster's true outline, which tiles with its neighbours'.
 
 Radiance is aggregated per bounce by `node_radiance` without rebuilding anything.
 docs/pbgi.md has the measurements that chose these.

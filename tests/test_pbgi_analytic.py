@@ -134,3 +134,16 @@ def test_closed_emissive_box_furnace(bounces):
     assert abs(values.mean() / expected - 1.0) < 0.005
     # Per texel the hemicube misses at most a sliver along the room's edges.
     assert np.abs(values / expected - 1.0).max() < 0.03
+
+
+def test_irradiance_at_points_matches_the_texels():
+    """PBGI at arbitrary points (what a cache record would ask) equals it at the texels."""
+    scene, geometry, (surface,) = pbgi_scene([patch(), disk("Disk", 1.0, 1.0, segments=64, emission=1.0)], 4,
+                                             occluder_receivers=False)
+    texels = scene.split_rows(emission_only(scene))[0]
+    zero = np.zeros((scene.cloud.row_count, 3), np.float32)
+    points = scene.irradiance_at(surface.positions, surface.shading_normals, zero, with_emission=True)
+    # Texels across the patch's edges average footprint points instead of their centres.
+    inside = surface.footprint_inside
+    assert inside.sum() >= 4
+    np.testing.assert_allclose(points[inside], texels[inside], rtol=1e-6, atol=1e-7)

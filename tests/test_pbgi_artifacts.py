@@ -97,11 +97,13 @@ def two_halves():
             quad("Right", [(0, -2, 0), (2, -2, 0), (2, 2, 0), (0, 2, 0)], uv_corners=uv, is_target=True)]
 
 
-def test_chart_seams_leave_no_step():
+@pytest.mark.parametrize("stride,bound", [(1, 1e-3), (4, 1.5e-3)])
+def test_chart_seams_leave_no_step(stride, bound):
     """Texels either side of a seam between two lightmaps read the same light: every piece
-    of surface up to the seam has its surfel, so neither side sees a gap."""
+    of surface up to the seam has its surfel, so neither side sees a gap.  The receiver
+    lattice (stride 4) interpolates within its tolerance, which may add a little."""
     wall = quad("Wall", [(-2, 1.0, 0), (-2, 1.0, 1.5), (2, 1.0, 1.5), (2, 1.0, 0)])
-    scene, geometry, surfaces = pbgi_scene(two_halves() + [wall], 32)
+    scene, geometry, surfaces = pbgi_scene(two_halves() + [wall], 32, lattice_stride=stride)
     ao = scene.split_rows(scene.ambient_occlusion(np.inf))
     left, right = (world_points(geometry, s) for s in surfaces)
     # The scene is symmetric about the seam: each left texel within 0.3 of it has a mirror.
@@ -109,7 +111,7 @@ def test_chart_seams_leave_no_step():
     mirror = left[near] * np.array([-1.0, 1.0, 1.0])
     match = np.argmin(np.linalg.norm(right[None, :, :] - mirror[:, None, :], axis=2), axis=1)
     assert np.linalg.norm(right[match] - mirror, axis=1).max() < 1e-4
-    np.testing.assert_allclose(ao[0][near], ao[1][match], atol=1e-3)
+    np.testing.assert_allclose(ao[0][near], ao[1][match], atol=bound)
 
 
 def test_no_popping_along_a_profile_in_front_of_a_wall():

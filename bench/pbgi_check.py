@@ -1,0 +1,248 @@
+"""Point-based GI against brute force on the bench scenes: indirect light, time and error.
+
+    python -m gibake.bench.pbgi_check                       # cornell, 256², the scene's 3 bounces
+    python -m gibake.bench.pbgi_check --resolution 128 --sweep max_solid_angle=0.3,0.1,0.03
+
+The pipeline is assembled from core functions as core.bake would (it does not know PBGI
+yet): texels and surfaces per target, contact probes, direct light per texel by
+core.direct (rays), then core.pbgi for the bounces.  Brute force runs through core.bake
+(`--method brute --lighting indirect`).
+
+The reference is brute force's converged value: two brute-force bakes at --ref-samples
+with different seeds (cached in <out>/pbgi_reference/), whose mean is the reference and
+whose difference measures its own noise (σ²_ref = MSE(a − b)/4), removed from every
+error below.  Brute force at --samples is measured against it like PBGI.  Errors are the
+RMSE over covered texels and RGB, and the mean relative bias.  Times are wall seconds of
+the whole bake from the exported scene (texels, direct light, bounces), the best of
+--repeats runs (the machine is shared; brute force and PBGI alternate).
+"""
+
+import argparse
+import hashlib
+import json
+import math
+import os
+import resource
+import tempfile
+import time
+
+import numpy as np
+
+from gibake.bench import common, gi_bench
+
+DEFAULT_DIRECT_SAMPLES = 32
+
+
+def export(scene, resolution):
+    """(geometry, target indices, SceneLights, target names) of a bench scene."""
+    import bpy
+
+    from gibake.addon.job import BakeJob
+    from gibake.core.bake import BakeSettings
+
+    work = tempfile.mkdtemp()
+    path, names = gi_bench.build_scene(scene, work, resolution)
+    common.open_blend(path)
+    job = BakeJob(bpy.context, BakeSettings(lighting="indirect", resolution=resolution, margin=0), names,
+                  common.UV_MAP)
+    bounces = int(bpy.context.scene.cycles.diffuse_bounces)
+    return job.geometry, job.target_indices, job.scene_lights, names, bounces
+
+
+def brute(geometry, targets, lights, resolution, samples, bounces, seed, threads):
+    """(seconds, (objects, res, res, 4) pixels) of brute force's indirect light."""
+    from gibake.core.bake import BakeSettings, bake
+
+    settings = BakeSettings(lighting="indirect", method="brute", resolution=resolution, margin=0, samples=samples,
+                            bounces=bounces, seed=seed, threads=threads)
+    start = time.perf_counter()
+    result = bake(geometry, targets, settings, scene_lights=lights)
+    return time.perf_counter() - start, np.stack([lm.pixels for lm in result.lightmaps])
+
+
+def pbgi(geometry, targets, lights, resolution, bounces, direct_samples, threads, settings):
+    """(seconds, pixels, PbgiStats) of indirect light by PBGI, assembled from core."""
+    from gibake.core.contact import contact_probe_for
+    from gibake.core.direct import direct_light_pass
+    from gibake.core.pbgi import PbgiScene, targets_of
+    from gibake.core.texel_rays import contact_states, fill_passes
+    from gibake.core.texels import rasterize_texels, texel_surface
+    from gibake.core.tracer import Tracer
+
+    start = time.perf_counter()
+    texel_sets, surfaces, probes, states = [], [], [], []
+    for index in targets:
+        kept = geometry.kept_local_triangles[index]
+        texels = rasterize_texels(np.asarray(geometry.instances[index].corner_uvs)[kept], resolution, resolution)
+        surface = texel_surface(texels, geometry, geometry.instance_triangle_ranges[index][0])
+        probe = contact_probe_for(geometry, index)
+        texel_sets.append(texels)
+        surfaces.append(surface)
+        probes.append(probe)
+        states.append(contact_states(probe, surface))
+    tracer = Tracer(geometry.vertices, geometry.triangles, threads)
+    try:
+        passes = [direct_light_pass(tracer, s, lights.lights, lights.world, direct_samples, 0, stream=k,
+                                    contact_probe=probes[k]) for k, s in enumerate(surfaces)]
+        steps = fill_passes(tracer, passes)
+        while True:
+            try:
+                next(steps)
+            except StopIteration as done:
+                direct = done.value
+                break
+        t_direct = time.perf_counter()
+        scene = PbgiScene.build(geometry, targets_of(targets, [geometry.instances[i].corner_uvs for i in targets],
+                                                     [resolution] * len(targets), texel_sets),
+                                surfaces, settings, states, probes, threads=threads)
+        occluder_light = None
+        if len(scene.cloud.occluder_rows):
+            occluder_light = occluder_direct_light(tracer, geometry, scene, lights)
+        indirect = scene.indirect(scene.light_vector(direct, occluder_light), bounces)
+    finally:
+        tracer.close()
+        for probe in probes:
+            if probe is not None:
+                probe.tracer.close()
+    seconds = time.perf_counter() - start
+    scene.stats.seconds["direct"] = t_direct - start
+    pixels = np.zeros((len(targets), resolution * resolution, 4), np.float32)
+    for k, values in enumerate(scene.split_rows(indirect)):
+        pixels[k, texel_sets[k].texel_index, :3] = values
+        pixels[k, texel_sets[k].texel_index, 3] = 1.0
+    return seconds, pixels.reshape(len(targets), resolution, resolution, 4), scene.stats
+
+
+def occluder_direct_light(tracer, geometry, scene, lights, samples=16):
+    """(m, 3) E/π of direct light at the occluder surfels (one-sided points)."""
+    from gibake.core.direct import irradiance_from_lights
+    from gibake.core.ray_offset import offset_ray_origin
+
+    positions, normals = scene.occluder_points()
+    origins = offset_ray_origin(positions, normals)
+    rng = np.random.default_rng(11)
+    total = np.zeros((len(positions), 3))
+    for _ in range(samples):
+        total += irradiance_from_lights(tracer, lights.lights, origins, normals.astype(np.float64),
+                                        normals.astype(np.float64), rng)
+    return (total / samples / math.pi).astype(np.float32)
+
+
+def reference(cache, key, make):
+    path = os.path.join(cache, f"{key}.npz")
+    if os.path.exists(path):
+        data = np.load(path)
+        return data["a"], data["b"]
+    a, b = make()
+    os.makedirs(cache, exist_ok=True)
+    np.savez_compressed(path, a=a, b=b)
+    return a, b
+
+
+def scene_key(name, geometry, resolution, bounces, samples):
+    h = hashlib.sha256(json.dumps([name, resolution, bounces, samples]).encode())
+    for array in (geometry.vertices, geometry.triangles, geometry.triangle_albedo):
+        h.update(np.ascontiguousarray(array).tobytes())
+    for inst in geometry.instances:
+        if inst.corner_uvs is not None:
+            h.update(np.ascontiguousarray(inst.corner_uvs).tobytes())
+    return h.hexdigest()[:16]
+
+
+def measure(pixels, ref, mask, noise):
+    d = pixels[..., :3][mask] - ref[..., :3][mask]
+    mse = float(np.mean(d ** 2))
+    return {"rmse": math.sqrt(max(mse - noise, 0.0)), "raw_rmse": math.sqrt(mse),
+            "bias": float(d.sum() / ref[..., :3][mask].sum())}
+
+
+def parse_sweep(text):
+    name, values = text.split("=")
+    return name, [type(getattr(__import__("gibake.core.pbgi", fromlist=["PbgiSettings"]).PbgiSettings(), name))(v)
+                  for v in values.split(",")]
+
+
+def main(argv=None):
+    parser = argparse.ArgumentParser(prog="python -m gibake.bench.pbgi_check")
+    parser.add_argument("--scene", default="cornell", choices=sorted(gi_bench.SCENES))
+    parser.add_argument("--resolution", type=int, default=256)
+    parser.add_argument("--bounces", type=int, default=None, help="default: the scene's (Cycles diffuse bounces)")
+    parser.add_argument("--samples", type=int, default=256, help="brute force's rays per texel")
+    parser.add_argument("--ref-samples", type=int, default=1024)
+    parser.add_argument("--direct-samples", type=int, default=DEFAULT_DIRECT_SAMPLES)
+    parser.add_argument("--threads", type=int, default=2)
+    parser.add_argument("--repeats", type=int, default=2)
+    parser.add_argument("--sweep", action="append", default=[], help="NAME=v1,v2,… of PbgiSettings, one curve each")
+    parser.add_argument("--set", action="append", default=[], help="NAME=value of PbgiSettings for every run")
+    parser.add_argument("--out", default=os.path.join(common.ROOT, "bench", "results"))
+    parser.add_argument("--json", help="write the rows here")
+    args = parser.parse_args(argv)
+    from gibake.core.pbgi import PbgiSettings
+
+    res = args.resolution
+    geometry, targets, lights, names, scene_bounces = export(args.scene, res)
+    bounces = scene_bounces if args.bounces is None else args.bounces
+    fixed = {}
+    for text in args.set:
+        name, (value,) = parse_sweep(text)
+        fixed[name] = value
+    log = common.Logger("pbgi_check")
+    log(f"{args.scene} {res}², {bounces} bounces, {sum(1 for _ in targets)} targets")
+    brute(geometry, targets, lights, 16, 1, 1, 0, args.threads)  # warm-up: imports, Numba caches
+    pbgi(geometry, targets, lights, 16, 1, 1, args.threads, PbgiSettings(**fixed))
+    key = scene_key(args.scene, geometry, res, bounces, args.ref_samples)
+    a, b = reference(os.path.join(args.out, "pbgi_reference"), key, lambda: tuple(
+        brute(geometry, targets, lights, res, args.ref_samples, bounces, seed, args.threads)[1] for seed in (7101, 7102)))
+    mask = a[..., 3] == 1
+    ref = 0.5 * (a + b)
+    noise = float(np.mean((a[..., :3][mask] - b[..., :3][mask]) ** 2) / 4)
+    log(f"reference noise RMSE {math.sqrt(noise):.5f}; brute force at {args.ref_samples} rays: "
+        f"{math.sqrt(2 * noise):.5f}")
+    runs = [("pbgi", dict(fixed))]
+    for text in args.sweep:
+        name, values = parse_sweep(text)
+        runs += [("pbgi", {**fixed, name: v}) for v in values if {**fixed, name: v} != fixed]
+    rows = []
+    best = {}
+    for repeat in range(max(1, args.repeats)):
+        seconds, pixels = brute(geometry, targets, lights, res, args.samples, bounces, 0, args.threads)
+        best.setdefault(("brute", "{}"), (seconds, pixels, None))
+        if seconds < best[("brute", "{}")][0]:
+            best[("brute", "{}")] = (seconds, pixels, None)
+        for method, values in runs:
+            run_key = (method, json.dumps(values, sort_keys=True))
+            seconds, pixels, stats = pbgi(geometry, targets, lights, res, bounces, args.direct_samples, args.threads,
+                                          PbgiSettings(**values))
+            if run_key not in best or seconds < best[run_key][0]:
+                best[run_key] = (seconds, pixels, stats)
+    for (method, values), (seconds, pixels, stats) in best.items():
+        row = {"method": method, "settings": json.loads(values), "seconds": round(seconds, 3),
+               **measure(pixels, ref, mask, noise)}
+        if stats is not None:
+            row.update(surfels=stats.surfels, nodes=stats.nodes, receivers=stats.receivers,
+                       interpolated=stats.interpolated_texels, elements_per_receiver=round(
+                           stats.elements_seen / max(stats.receivers, 1), 1),
+                       cloud_mb=round(stats.cloud_bytes / 1e6, 1), tree_mb=round(stats.tree_bytes / 1e6, 1),
+                       record_mb=round(stats.record_bytes / 1e6, 1),
+                       parts={k: round(v, 3) for k, v in stats.seconds.items()})
+        rows.append(row)
+        print(json.dumps(row), flush=True)
+    brute_row = rows[0]
+    for row in rows[1:]:
+        # Time PBGI needs for brute force's error, if its error is below it (PBGI's error is
+        # bias: it does not fall with time the way brute force's noise does).
+        ratio = brute_row["seconds"] / row["seconds"]
+        verdict = "reaches" if row["rmse"] <= brute_row["rmse"] else "does not reach"
+        print(f"pbgi {row['settings']}: {row['seconds']:.2f} s, RMSE {row['rmse']:.5f} ({verdict} brute force's "
+              f"{brute_row['rmse']:.5f} at {args.samples} rays, {brute_row['seconds']:.2f} s): {ratio:.2f}× its speed",
+              flush=True)
+    print(f"peak RSS {resource.getrusage(resource.RUSAGE_SELF).ru_maxrss / 1e6:.2f} GB", flush=True)
+    if args.json:
+        with open(args.json, "w") as f:
+            json.dump({"scene": args.scene, "resolution": res, "bounces": bounces, "rows": rows,
+                       "reference_noise": math.sqrt(noise), "machine": common.machine_info(),
+                       "gibake_source": common.source_state()}, f, indent=1)
+
+
+if __name__ == "__main__":
+    main()
