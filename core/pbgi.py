@@ -33,23 +33,24 @@ Typical use (the pipeline's):
 
 import math
 import time
-from concurrent.futures import ThreadPoolExecutor
 from dataclasses import dataclass, field
+from functools import partial
 
 import numpy as np
 
 from .dilate import dilate
-from .errors import BakeCancelled
 from .pbgi_points import TargetTexels, build_surfel_cloud, texel_spacing
 from .pbgi_raster import (DEFAULT_MAX_SOLID_ANGLE, DEFAULT_NEAR_RADII, DEFAULT_NEAR_SOLID_ANGLE, DEFAULT_RESOLUTION,
                           micro_buffer, radiance_table, render_range, reread_range, world_table)
 from .pbgi_receivers import (MIN_FREE_SHARE, Receivers, TexelLattice, concat_receivers, interior_texels,
                              occluder_receivers, texel_receivers)
 from .pbgi_tree import DEFAULT_LEAF_SIZE, DEFAULT_MODE, build_tree, kernel_arrays, node_radiance, tree_surfel_radiance
-from .tracer import default_thread_count
+from .scheduler import WorkItem, WorkPool, default_thread_count, run_work
 
 # Receivers per work item: a few milliseconds each, many items per core for balance.
 RECEIVERS_PER_ITEM = 256
+# Receivers between progress steps (a fraction of a second of rendering on two cores).
+STEP_RECEIVERS = 4096
 # Texels under another object take their uncovered neighbours' light from this far.
 COVERED_FILL_TEXELS = 2
 # Weights kept for re-reading bounces at most this many bytes (8 per element seen).
@@ -129,13 +130,14 @@ class PbgiScene:
     """Cloud, tree, hemicube and receivers of one bake (see the module doc); build it with
     PbgiScene.build."""
 
-    def __init__(self, cloud, tree, buffer, receivers, settings, threads=None):
+    def __init__(self, cloud, tree, buffer, receivers, settings, threads=None, pool=None):
         self.cloud = cloud
         self.tree = tree
         self.buffer = buffer
         self.receivers = receivers
         self.settings = settings
-        self.threads = int(threads or default_thread_count())
+        self.pool = pool  # core.scheduler.WorkPool the renders run on (None: one of their own)
+        self.threads = int(pool.threads if pool is not None else (threads or default_thread_count()))
         self.row_scale = np.ones(cloud.row_count, np.float32)  # radiance per unit of a row's value
         self.covered_fill = []  # (target number, TexelSet, (k,) bool free texels) with covered texels
         self.lattices = []  # (target number, TexelLattice, TexelSurface, ContactProbe) still to refine
@@ -148,10 +150,11 @@ class PbgiScene:
 
     @classmethod
     def build(cls, geometry, targets, surfaces, settings: PbgiSettings = None, contact_states=None,
-              contact_probes=None, threads=None):
+              contact_probes=None, threads=None, pool=None):
         """targets: list of core.pbgi_points.TargetTexels; surfaces: their
         core.texels.TexelSurface; contact_states / contact_probes: per target, (k,) int8
-        core.contact states and ContactProbe, or None."""
+        core.contact states and ContactProbe, or None.  pool: the core.scheduler.WorkPool
+        to render on (None: a pool of `threads` for each render)."""
         settings = settings or PbgiSettings()
         settings.validate()
         t0 = time.perf_counter()
@@ -190,7 +193,7 @@ class PbgiScene:
                           hidden=covered_rows[cloud.light_row])
         t3 = time.perf_counter()
         scene = cls(cloud, tree, micro_buffer(settings.raster_resolution), concat_receivers(parts), settings,
-                    threads)
+                    threads, pool)
         scene.row_scale = row_scale
         scene.covered_fill = covered_fill
         scene.lattices = lattices
@@ -244,50 +247,68 @@ class PbgiScene:
 
     # ----------------------------------------------------------------- gathering
 
-    def gather(self, light, with_emission=False, world=None, should_stop=None):
+    def gather_steps(self, light, with_emission=False, world=None, should_stop=None):
         """(rows, 3) float32 E/π at every row from surfels radiating albedo × light[row]
         (+ their emission), plus `world` (core.lights.WorldLight or None) through what no
-        surfel covers.  The first call renders (refining the lattice, and keeping the
-        weights when they fit and no world is asked for); later ones re-read."""
+        surfel covers, as steps yielding the fraction done.  The first call renders
+        (refining the lattice, and keeping the weights when they fit and no world is asked
+        for); later ones re-read."""
         radiance = self.cloud.radiance(self.surfel_light(light), with_emission)
         colours = node_radiance(self.tree, radiance)
         surfel = tree_surfel_radiance(self.tree, radiance)
         if self.records is not None and world is None:
-            values = self._reread(colours, surfel, should_stop)
+            values = yield from self._reread(colours, surfel, should_stop)
         else:
-            values = self._evaluate(lambda rec: self._render(rec, colours, surfel, world, should_stop,
-                                                             record=world is None and self._records_fit()),
-                                    should_stop)
+            values = yield from self._evaluate(
+                lambda rec: self._render(rec, colours, surfel, world, should_stop,
+                                         record=world is None and self._records_fit()), should_stop)
         return self._rows(values)
 
-    def ambient_occlusion(self, distance, should_stop=None):
-        """(rows,) float32 AO (1 = unoccluded) within `distance` (≤ 0 or inf: unbounded)."""
+    def gather(self, light, with_emission=False, world=None, should_stop=None):
+        """gather_steps run to the end: (rows, 3) float32 E/π."""
+        return drain(self.gather_steps(light, with_emission, world, should_stop))
+
+    def ambient_occlusion_steps(self, distance, should_stop=None):
+        """(rows,) float32 AO (1 = unoccluded) within `distance` (≤ 0 or inf: unbounded), as
+        steps yielding the fraction done."""
         distance = float(distance) if distance and 0 < distance < np.inf else 1e30
+
         def render(rec):
             # Occluder rows are not asked for: their receivers (first) are skipped.
             skip = self.occluder_count if rec is self.receivers else 0
             ao = np.ones((rec.count, 1))
-            covered = self._render(_tail(rec, skip), None, None, None, should_stop, ao_distance=distance)
+            covered = yield from self._render(_tail(rec, skip), None, None, None, should_stop, ao_distance=distance)
             ao[skip:, 0] = np.clip(1.0 - covered / math.pi, 0.0, 1.0)
             return ao
 
-        values = self._evaluate(render, should_stop)
+        values = yield from self._evaluate(render, should_stop)
         return self._rows(values)[:, 0]
 
-    def irradiance_at(self, positions, normals, light, with_emission=False, world=None, geometric=None,
-                      should_stop=None):
+    def ambient_occlusion(self, distance, should_stop=None):
+        """ambient_occlusion_steps run to the end: (rows,) float32."""
+        return drain(self.ambient_occlusion_steps(distance, should_stop))
+
+    def irradiance_at_steps(self, positions, normals, light, with_emission=False, world=None, geometric=None,
+                            should_stop=None):
         """(p, 3) float32 E/π at arbitrary points (p, 3) float32 scene space with unit
         shading normals (p, 3) (geometric: their face normals, default the same): what a
-        cache record computes with PBGI.  Light and world as gather; nothing is kept."""
+        cache record computes with PBGI.  Light and world as gather; nothing is kept.
+        Steps yield the fraction done."""
         positions = np.ascontiguousarray(positions, np.float32)
         normals = np.ascontiguousarray(normals, np.float32)
         geometric = normals if geometric is None else np.ascontiguousarray(geometric, np.float32)
         points = Receivers(positions, normals, geometric, np.zeros(len(positions), np.int64),
                            np.ones(len(positions), np.float32))
         radiance = self.cloud.radiance(self.surfel_light(light), with_emission)
-        values = self._render(points, node_radiance(self.tree, radiance), tree_surfel_radiance(self.tree, radiance),
-                              world, should_stop)
+        values = yield from self._render(points, node_radiance(self.tree, radiance),
+                                         tree_surfel_radiance(self.tree, radiance), world, should_stop)
         return values.astype(np.float32)
+
+    def irradiance_at(self, positions, normals, light, with_emission=False, world=None, geometric=None,
+                      should_stop=None):
+        """irradiance_at_steps run to the end: (p, 3) float32 E/π."""
+        return drain(self.irradiance_at_steps(positions, normals, light, with_emission, world, geometric,
+                                              should_stop))
 
     def indirect(self, direct, bounces: int, should_stop=None):
         """(rows, 3) float32 indirect light I_bounces (E/π) from the direct light B_0 =
@@ -302,9 +323,24 @@ class PbgiScene:
     # ----------------------------------------------------------------- internals
 
     def _evaluate(self, render, should_stop):
-        """Per-receiver values (r, c) of `render(receivers)` for all receivers; on the first
-        call the lattice is refined level by level, adding receivers."""
-        values = render(self.receivers)
+        """Per-receiver values (r, c) of `render(receivers)` (a generator of fractions) for
+        all receivers, as steps yielding the fraction done; on the first call the lattice
+        is refined level by level, adding receivers (the fraction counts the most they
+        can add)."""
+        expected = self.receivers.count + sum(len(lattice.interior) for _, lattice, *_ in self.lattices)
+        done = 0
+
+        def steps(rec):
+            rendering = render(rec)
+            while True:
+                try:
+                    fraction = next(rendering)
+                except StopIteration as finished:
+                    return finished.value
+                yield min(1.0, (done + fraction * rec.count) / max(expected, 1))
+
+        values = yield from steps(self.receivers)
+        done += self.receivers.count
         if not self.lattices:
             return values
         lattices, self.lattices = self.lattices, []
@@ -327,11 +363,13 @@ class PbgiScene:
                     added.append(receivers)
             if added:
                 new = concat_receivers(added)
-                more = render(new)
+                more = yield from steps(new)
+                done += new.count
                 self.receivers = concat_receivers([self.receivers, new])
                 values = np.concatenate([values, more])
             stride //= 2
         self.stats.receivers = self.receivers.count
+        yield 1.0
         return values
 
     def _rows(self, values):
@@ -349,30 +387,21 @@ class PbgiScene:
         return [(s, min(s + RECEIVERS_PER_ITEM, count)) for s in range(0, count, RECEIVERS_PER_ITEM)]
 
     def _map(self, func, count, should_stop):
+        """func(start, stop) over receiver ranges of `count` on the pool (core.scheduler),
+        as steps yielding the fraction done; returns the results in range order."""
         items = self._items(count)
         results = [None] * len(items)
-
-        def run(index):
-            if should_stop is not None and should_stop():
-                return None
-            return func(*items[index])
-
-        done = 0
-        if self.threads > 1 and len(items) > 1:
-            with ThreadPoolExecutor(self.threads) as pool:
-                for index, value in enumerate(pool.map(run, range(len(items)))):
-                    results[index] = value
-                    done += items[index][1] - items[index][0]
-                    if self.progress is not None:
-                        self.progress(done, count)
-        else:
-            for index in range(len(items)):
-                results[index] = run(index)
-                done += items[index][1] - items[index][0]
+        work = [WorkItem(stop - start, partial(func, start, stop), partial(results.__setitem__, index))
+                for index, (start, stop) in enumerate(items)]
+        pool = self.pool if self.pool is not None else WorkPool(self.threads)
+        try:
+            for fraction in run_work(pool, work, should_stop, STEP_RECEIVERS):
                 if self.progress is not None:
-                    self.progress(done, count)
-        if should_stop is not None and should_stop():
-            raise BakeCancelled("bake cancelled")
+                    self.progress(int(fraction * count), count)
+                yield fraction
+        finally:
+            if pool is not self.pool:
+                pool.close()
         return results
 
     def _render(self, rec, colours, surfel, world, should_stop, ao_distance=np.inf, record=False):
@@ -398,7 +427,7 @@ class PbgiScene:
                                 surfel if shade else np.zeros((0, 3), np.float32), table, table_size, record,
                                 light, world_e, covered)
 
-        results = self._map(item, r, should_stop)
+        results = yield from self._map(item, r, should_stop)
         self.stats.renders += 1
         if record:
             self._append_records(results)
@@ -442,9 +471,18 @@ class PbgiScene:
         def item(start, stop):
             reread_range(start, stop, offsets, ids, weights, rec.positions, nodes, tree.mode, colours, table, light)
 
-        self._map(item, rec.count, should_stop)
+        yield from self._map(item, rec.count, should_stop)
         self.stats.seconds["reread"] = self.stats.seconds.get("reread", 0.0) + time.perf_counter() - t0
         return light / math.pi
+
+
+def drain(steps):
+    """The value a generator of steps returns, its steps ignored."""
+    while True:
+        try:
+            next(steps)
+        except StopIteration as finished:
+            return finished.value
 
 
 def _tail(receivers, start):

@@ -21,7 +21,6 @@ from dataclasses import dataclass
 import numpy as np
 
 from .contact import FREE, FULL, PARTIAL, points_in_contact
-from .texels import FOOTPRINT_HALF
 
 # Texels with less of their footprint free than this count as covered (core.pbgi).
 MIN_FREE_SHARE = 0.25
@@ -80,7 +79,8 @@ def texel_receivers(surface, row_offset=0, contact_states=None, contact_probe=No
     rows = np.flatnonzero(grid)
     if len(rows):
         n = int(edge_points)
-        offsets = (np.arange(n) + 0.5) / n * (2.0 * FOOTPRINT_HALF) - FOOTPRINT_HALF
+        half = 0.5 * float(surface.footprint_width)
+        offsets = (np.arange(n) + 0.5) / n * (2.0 * half) - half
         sx, sy = np.meshgrid(offsets, offsets, indexing="ij")
         sx, sy = sx.reshape(-1), sy.reshape(-1)
         base, bdx, bdy = surface.barycentrics[rows], surface.bary_dx[rows], surface.bary_dy[rows]
@@ -94,7 +94,7 @@ def texel_receivers(surface, row_offset=0, contact_states=None, contact_probe=No
         # is represented by that part's centroid.
         lone = np.flatnonzero(~inside.any(axis=1))
         if len(lone):
-            bary[lone, 0] = _inside_centroids(base[lone], bdx[lone], bdy[lone])
+            bary[lone, 0] = _inside_centroids(base[lone], bdx[lone], bdy[lone], half)
             inside[lone, 0] = True
         inside_count = inside.sum(axis=1)
         texel_of = np.repeat(np.arange(len(rows)), n * n).reshape(len(rows), n * n)
@@ -128,7 +128,8 @@ def texel_receivers(surface, row_offset=0, contact_states=None, contact_probe=No
 def _free_shares(surface, rows, probe, n=CONTACT_SHARE_POINTS):
     """(g,) float32 share of each texel's footprint part inside its triangle (rows (g,))
     that touches no other object, from an n × n grid of contact probes."""
-    offsets = (np.arange(n) + 0.5) / n * (2.0 * FOOTPRINT_HALF) - FOOTPRINT_HALF
+    half = 0.5 * float(surface.footprint_width)
+    offsets = (np.arange(n) + 0.5) / n * (2.0 * half) - half
     sx, sy = (x.reshape(-1) for x in np.meshgrid(offsets, offsets, indexing="ij"))
     bary = (surface.barycentrics[rows][:, None, :] + sx[None, :, None] * surface.bary_dx[rows][:, None, :]
             + sy[None, :, None] * surface.bary_dy[rows][:, None, :])
@@ -143,12 +144,11 @@ def _free_shares(surface, rows, probe, n=CONTACT_SHARE_POINTS):
     return share.astype(np.float32)
 
 
-def _inside_centroids(base, bdx, bdy):
+def _inside_centroids(base, bdx, bdy, h):
     """(g, 3) barycentrics of the centroid of each footprint's part inside its triangle:
-    the square of FOOTPRINT_HALF about the texel's point (base (g, 3), per-texel steps
+    the square of half side h texels about the texel's point (base (g, 3), per-texel steps
     bdx, bdy (g, 3)) clipped to barycentrics ≥ 0."""
     out = np.empty_like(base)
-    h = FOOTPRINT_HALF
     for g in range(len(base)):
         poly = [(-h, -h), (h, -h), (h, h), (-h, h)]
         for corner in range(3):
