@@ -502,6 +502,21 @@ class TexelIrradianceCache:
         """
         with self.stopwatch.part("records"):
             records = self._records_from(radiance)
+        return self._interpolated(records)
+
+    def interpolate_irradiance(self, irradiance):
+        """Texel irradiance from each record's own (r, 3) irradiance E (computed elsewhere,
+        for instance by point-based GI at the record texels), interpolated
+        without gradients: (k, 3) float32 E."""
+        rows = self.record_texels
+        zeros = np.zeros((len(rows), 3, 3), np.float32)
+        records = IrradianceRecords(self.surface.positions[rows], self.surface.shading_normals[rows],
+                                    np.asarray(irradiance, np.float32).reshape(-1, 3), zeros, zeros,
+                                    self._weight_radii())
+        return self._interpolated(records)
+
+    def _interpolated(self, records):
+        """interpolate's texel irradiance of core.irradiance_records.IrradianceRecords."""
         with self.stopwatch.part("lookup"):
             centre, edges = self._lookups(records)
             values, weight_sums, _ = centre(records)

@@ -144,6 +144,7 @@ class PbgiScene:
         self.lattice_steps = []  # core.pbgi_receivers.LatticeStep, in order
         self.records = None  # (offsets (r + 1,), ids (e,) int32, weights (e,) float32)
         self.occluder_count = 0  # receivers [0, occluder_count) are occluder surfels
+        self.target_surfaces = []  # per target: (TexelSurface, contact states or None, ContactProbe or None)
         self.progress = None  # callable(done receivers, receivers of this render), or None
         self.stats = PbgiStats(surfels=cloud.count, nodes=tree.node_count, receivers=receivers.count,
                                cloud_bytes=cloud.nbytes, tree_bytes=tree.nbytes)
@@ -195,6 +196,9 @@ class PbgiScene:
         scene = cls(cloud, tree, micro_buffer(settings.raster_resolution), concat_receivers(parts), settings,
                     threads, pool)
         scene.row_scale = row_scale
+        scene.target_surfaces = [(surface, None if contact_states is None else contact_states[number],
+                                  None if contact_probes is None else contact_probes[number])
+                                 for number, surface in enumerate(surfaces)]
         scene.covered_fill = covered_fill
         scene.lattices = lattices
         scene.occluder_count = occluders.count
@@ -303,6 +307,23 @@ class PbgiScene:
         values = yield from self._render(points, node_radiance(self.tree, radiance),
                                          tree_surfel_radiance(self.tree, radiance), world, should_stop)
         return values.astype(np.float32)
+
+    def texel_irradiance_steps(self, number, texels, light, with_emission=False, world=None, should_stop=None):
+        """(t, 3) float32 E/π at texels (t,) int64 of target `number`, each rendered as a
+        texel receiver is (its footprint's free points where it crosses an edge or a
+        contact): what a cache record on that texel computes with PBGI.  Light and world as
+        gather; nothing is kept.  Steps yield the fraction done."""
+        surface, states, probe = self.target_surfaces[number]
+        texels = np.asarray(texels, np.int64)
+        wanted = np.zeros(len(surface.positions), bool)
+        wanted[texels] = True
+        points, _ = texel_receivers(surface, 0, states, probe, self.settings.edge_points, wanted)
+        radiance = self.cloud.radiance(self.surfel_light(light), with_emission)
+        values = yield from self._render(points, node_radiance(self.tree, radiance),
+                                         tree_surfel_radiance(self.tree, radiance), world, should_stop)
+        out = np.zeros((len(surface.positions), 3))
+        np.add.at(out, points.row, values * points.weight[:, None])
+        return out[texels].astype(np.float32)
 
     def irradiance_at(self, positions, normals, light, with_emission=False, world=None, geometric=None,
                       should_stop=None):

@@ -36,6 +36,11 @@ def irradiance_cache_stream(target_order: int) -> int:
     return 100_003 + target_order
 
 
+def pbgi_occluder_stream() -> int:
+    """PBGI's direct light at the surfels of objects without a lightmap."""
+    return 200_003
+
+
 def refinement_stream(stream: int) -> int:
     """Adaptive sampling's second pass over the texels a first pass of `stream` left
     unconverged (core.adaptive): a stream of its own."""

@@ -21,6 +21,7 @@ import blend_builders  # noqa: E402
 from test_cycles_direct import assert_light_matches  # noqa: E402
 
 RES = 32
+PBGI_RES = 128
 SAMPLES = 512
 OBJECTS = ("Floor", "Cube", "Ball")
 
@@ -47,18 +48,50 @@ def build(kind):
     light.rotation_euler = (math.radians(30), math.radians(10), 0.0)
 
 
+_references = {}
+
+
+def reference_of(kind, passes, resolution):
+    """Cycles' bake of the scene `kind` ({object: pixels}) at `resolution`, once per test
+    run; the scene is left built."""
+    build(kind)
+    key = (kind, resolution)
+    if key not in _references:
+        _references[key] = {name: blend_builders.cycles_bake(bpy.data.objects[name], resolution, SAMPLES,
+                                                             "DIFFUSE", passes, diffuse_bsdf=True)
+                            for name in OBJECTS}
+    return _references[key]
+
+
 @pytest.mark.parametrize("kind,passes,lighting", [
     ("sun", {"INDIRECT"}, "indirect"),
     ("sky", {"INDIRECT"}, "indirect"),
     ("point", {"DIRECT", "INDIRECT"}, "full"),
 ])
 def test_indirect_light_matches_cycles(tmp_path, kind, passes, lighting):
-    build(kind)
-    reference = {name: blend_builders.cycles_bake(bpy.data.objects[name], RES, SAMPLES, "DIFFUSE", passes,
-                                                  diffuse_bsdf=True)
-                 for name in OBJECTS}
-    code = run(["bake", "--lighting", lighting, "--objects", *OBJECTS, "--uv-map", "UVMap", "--samples",
-                str(SAMPLES), "--margin", "0", "--resolution", str(RES), "--out", str(tmp_path), "--quiet"],
-               with_scene=False)
+    reference = reference_of(kind, passes, RES)
+    bake_and_compare(tmp_path, reference, lighting, "brute", RES)
+
+
+# PBGI's error is bias at the texel scale (its surfels radiate each texel's value over the
+# texel's square): on these scenes at 32² the ball's underside reads +3.5 % over brute
+# force, at 128² +0.8 %.  Measured at 128² against Cycles: mean +0.63 % (sun), +0.29 %
+# (sky), +0.05 % (point, full light).
+@pytest.mark.slow
+@pytest.mark.parametrize("kind,passes,lighting", [
+    ("sun", {"INDIRECT"}, "indirect"),
+    ("sky", {"INDIRECT"}, "indirect"),
+    ("point", {"DIRECT", "INDIRECT"}, "full"),
+])
+def test_pbgi_matches_cycles(tmp_path, kind, passes, lighting):
+    """The issue's bounds for PBGI: mean within 1 %, 5×5-blurred relative RMSE within 5 %."""
+    reference = reference_of(kind, passes, PBGI_RES)
+    bake_and_compare(tmp_path, reference, lighting, "pbgi", PBGI_RES, blur_bound=0.05)
+
+
+def bake_and_compare(tmp_path, reference, lighting, method, resolution, **bounds):
+    code = run(["bake", "--lighting", lighting, "--method", method, "--objects", *OBJECTS, "--uv-map", "UVMap",
+                "--samples", str(SAMPLES), "--margin", "0", "--resolution", str(resolution), "--out", str(tmp_path),
+                "--quiet"], with_scene=False)
     assert code == 0
-    assert_light_matches(reference, tmp_path)
+    assert_light_matches(reference, tmp_path, **bounds)

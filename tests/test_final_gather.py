@@ -99,7 +99,7 @@ def test_hits_on_objects_that_are_not_baked_are_evaluated_on_the_spot():
     assert abs(mean) < 0.015, mean
 
 
-@pytest.mark.parametrize("method", ["brute", "path", "ic"])
+@pytest.mark.parametrize("method", ["brute", "path", "ic", "pbgi"])
 def test_closed_emissive_box_over_every_texel(method):
     # Inside a closed box of emission Le and albedo ρ: Le (1 − ρ^(k+1)) / (1 − ρ) after k
     # bounces (docs/algorithms.md, Analytic reference cases), at every texel, edges

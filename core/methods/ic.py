@@ -43,6 +43,12 @@ SETTINGS = (
                  Choice("grid", "Grid", "Records in a hashed grid of cells sized to their reach"),
                  Choice("octree", "Octree", "Records in an octree at the depth matching their reach")),
              lightings=("ao", "indirect", "full")),
+    _setting("record_gather", "choice", "rays", "what computes each record's indirect light: its hemisphere rays "
+             "re-shaded per bounce, or point-based GI at the record (placement still traces the rays that size the "
+             "records; --method pbgi's settings apply)", choices=(
+                 Choice("rays", "Rays", "Each record's strata re-shaded from the previous bounce's lightmaps"),
+                 Choice("pbgi", "Point-Based GI", "Each record's irradiance rendered from the surfel cloud")),
+             label="Record Gather", lightings=("indirect", "full")),
     _setting("debug_records", "text", "", "a PNG per object into this folder: record texels red, each "
              "record's reach shaded by size", metavar="PATH", ui=False, lightings=("ao", "indirect", "full")),
 )
@@ -160,7 +166,8 @@ class IrradianceCacheMethod(Estimator):
         # interpolated with the indirect light; the direct pass keeps its light samples
         # for the texel and finds that part with a few rays only for level 0's lookups
         # (as brute force's direct pass does for its gathers).
-        shared = s.lighting == "full" and passes > 1
+        with_pbgi = s.record_gather == "pbgi"
+        shared = s.lighting == "full" and passes > 1 and not with_pbgi
         hemisphere_samples = pass_samples(s.texel_samples, 0, -1) if shared else None
         parts = yield from job.run_everywhere("direct", "direct light on", samples=s.texel_samples, split=shared,
                                               hemisphere_samples=hemisphere_samples)
@@ -170,6 +177,12 @@ class IrradianceCacheMethod(Estimator):
         light = list(direct)
         indirect = [np.zeros_like(d) for d in direct]
         control = BounceControl(passes - 1)
+        scene = occluders = None
+        if with_pbgi:
+            from .pbgi import occluder_light, pbgi_scene
+
+            scene = yield from pbgi_scene(job)
+            occluders = yield from occluder_light(job, scene)
         for bounce in range(1, passes):
             if bounce > control.last:
                 break
@@ -178,8 +191,18 @@ class IrradianceCacheMethod(Estimator):
                 for order, target in enumerate(job.targets):
                     cache = yield from self._placed_cache(job, order, levels.hit_light)
                     caches.append((target.lightmap.name, cache))
+            if with_pbgi:
+                # Objects without a lightmap keep their direct light: only records gather.
+                rows = scene.light_vector(light, occluders)
             indirect = []
-            for (_, cache), target in zip(caches, job.targets):
+            for order, ((_, cache), target) in enumerate(zip(caches, job.targets)):
+                if with_pbgi:
+                    values = yield from job.follow(
+                        scene.texel_irradiance_steps(order, cache.record_texels, rows, should_stop=job.should_stop),
+                        f"bounce {bounce} at the records of {target.lightmap.name}", target.texels.count)
+                    with job.timer.part("trace"):
+                        indirect.append((cache.interpolate_irradiance(math.pi * values) / math.pi).astype(np.float32))
+                    continue
                 with job.timer.part("trace"):
                     radiance = cache.radiance_at_level(levels.hit_light, bounce - 1)
                     found = cache.hemisphere_radiance if shared else None
