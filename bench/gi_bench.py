@@ -24,7 +24,10 @@ Principled BSDF has a specular layer gibake does not model):
    (Σx − Σy) / Σy.  The speed-up vs Cycles at equal error interpolates Cycles' log–log
    error-vs-time curve at the run's error.
 6. Targets (issues 4 and 5): brute at least as fast as Cycles at equal RMSE; ic at least
-   10× faster than brute and than Cycles at the RMSE brute reaches with 1024 samples.
+   10× faster than brute and than Cycles at the RMSE brute reaches with 1024 samples;
+   pbgi at its defaults at least 3× faster than brute at no more than brute's 256-sample
+   RMSE (its own target is measured on indirect light against brute force's converged
+   value by bench/pbgi_check.py; here it stands beside the others against Cycles).
 7. Where the time goes: one untimed run per method with a stack sampler over all threads
    (share of samples per innermost gibake.core function).
 
@@ -73,6 +76,8 @@ IDLE_WAIT_BUDGET = 20.0
 TARGET_BRUTE_VS_CYCLES = 1.0
 TARGET_IC = 10.0
 IC_TARGET_BRUTE_SAMPLES = 1024
+TARGET_PBGI = 3.0
+PBGI_TARGET_BRUTE_SAMPLES = 256
 # Untimed profiling run per method: this sweep point (the value nearest to it).
 PROFILE_SAMPLES = 256
 PROFILE_INTERVAL = 0.005
@@ -93,6 +98,9 @@ SWEEPS = (
     # ic keeps direct light per texel, at 128 footprint rays unless told: its noise floor.
     Sweep("ic direct rays", "ic", {"record_rays": 1024, "kappa": 4.0, "gradients": True}, "direct_samples",
           (512, 2048)),
+    # PBGI's error is bias: the cut (how large a cluster may look) and the raster set it.
+    Sweep("pbgi Ω", "pbgi", {}, "max_solid_angle", (0.3, 0.1, 0.03, 0.01)),
+    Sweep("pbgi raster", "pbgi", {}, "raster_resolution", (6, 8, 12, 16)),
 )
 # --quick: development settings (minutes → seconds), never for numbers.
 QUICK = {"cycles": (4, 16), "reference": 64, "values": 2}
@@ -674,6 +682,16 @@ def scene_targets(runs, cycles_runs, metric="rmse"):
             entry.update(speedup_vs_brute=anchor["seconds"] / ic_seconds, speedup_vs_cycles=c_seconds / ic_seconds)
             entry["met"] = min(entry["speedup_vs_brute"], entry["speedup_vs_cycles"]) >= TARGET_IC
         out["ic"] = entry
+    pbgi = [r for r in runs if r["method"] == "pbgi" and r["curve"] == "pbgi Ω"]
+    if brute and pbgi:
+        # PBGI at its defaults against brute force at the error of its 256 samples.
+        at = [r for r in brute if r["samples"] == PBGI_TARGET_BRUTE_SAMPLES] or [brute[-1]]
+        default = [r for r in pbgi if r["settings"].get("max_solid_angle") == 0.03] or pbgi
+        run = default[0]
+        out["pbgi"] = {"metric": metric, "brute_samples": at[0]["samples"], "brute_error": at[0][metric],
+                       "brute_seconds": at[0]["seconds"], "pbgi_error": run[metric], "pbgi_seconds": run["seconds"],
+                       "speedup_vs_brute": at[0]["seconds"] / run["seconds"], "target": TARGET_PBGI,
+                       "met": run[metric] <= at[0][metric] and at[0]["seconds"] / run["seconds"] >= TARGET_PBGI}
     return out
 
 
@@ -763,6 +781,12 @@ def target_lines(results):
         else:
             lines.append(f"{scene}: ic target (≥ {TARGET_IC:g}× brute and Cycles at brute's "
                          f"{IC_TARGET_BRUTE_SAMPLES}-spp error): not measured, no ic runs")
+        if "pbgi" in t:
+            p = t["pbgi"]
+            lines.append(f"{scene}: pbgi at its defaults: {p['pbgi_seconds']:.2f} s, RMSE {p['pbgi_error']:.4g} "
+                         f"(bias, no noise) vs brute at {p['brute_samples']} spp {p['brute_seconds']:.2f} s, RMSE "
+                         f"{p['brute_error']:.4g}: {p['speedup_vs_brute']:.2f}× its speed; target ≥ "
+                         f"{p['target']:g}× at no more error: {_ok(p['met'])}")
     return lines
 
 
