@@ -237,7 +237,7 @@ def triangle_soups(draw, max_triangles=12):
 
 @FUZZ
 @given(soup=triangle_soups(), lighting=st.sampled_from(["ao", "direct", "full"]),
-       method=st.sampled_from(["brute", "ic"]), resolution=st.integers(1, 12), samples=st.integers(1, 4),
+       method=st.sampled_from(["brute", "ic", "pbgi"]), resolution=st.integers(1, 12), samples=st.integers(1, 4),
        ao_distance=st.floats(0.0, 20.0), margin=st.integers(0, 3), with_ground=st.booleans())
 def test_fuzzed_scenes_bake_in_range_or_refuse(soup, lighting, method, resolution, samples, ao_distance, margin,
                                                with_ground):
@@ -283,7 +283,7 @@ def test_fuzzed_uvs_rasterize_to_valid_texels(uvs, width, height):
     "resolution": st.one_of(st.integers(-5, 40000), st.floats(allow_nan=True)),
     "samples": st.integers(-3, 1 << 21), "bounces": st.integers(-2, 2000),
     "ao_distance": st.floats(allow_nan=True, allow_infinity=True), "kappa": st.floats(-1.0, 200.0),
-    "lighting": st.sampled_from(["ao", "full", "nope"]), "method": st.sampled_from(["brute", "ic", "path", "x"])}))
+    "lighting": st.sampled_from(["ao", "full", "nope"]), "method": st.sampled_from(["brute", "ic", "path", "pbgi", "x"])}))
 def test_fuzzed_settings_validate_or_refuse(values):
     settings = BakeSettings(**values)
     try:
