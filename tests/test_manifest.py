@@ -10,7 +10,11 @@ sys.path.insert(0, os.path.join(ROOT, "tools"))
 
 from build_extension import pip_download_command, wheel_tags  # noqa: E402
 
-BUNDLED = ("embreex", "xatlas", "numba", "llvmlite")
+BUNDLED = ("embreex", "xatlas", "numba", "llvmlite", "cffi")
+# One wheel per platform for every Python 3 (OIDN's library, loaded through cffi), and one
+# for every platform and Python.
+PER_PLATFORM = ("pyoidn",)
+ANYWHERE = ("pycparser",)
 # Blender 4.2–5.0 run Python 3.11, Blender 5.1 and later Python 3.13.
 PYTHONS = ("cp311", "cp313")
 # The manifest's platforms and the wheel platform tags Blender's installer matches to them.
@@ -39,13 +43,22 @@ def test_manifest_wheels_are_the_pinned_versions_for_each_python_and_platform():
     requirements, latest = pins("requirements.txt"), pins("requirements-latest.txt")
     seen = set()
     for dist, version, python, abi, platforms in wheels:
-        assert dist in BUNDLED and python in PYTHONS and abi == python, (dist, python, abi)
         # The zips carry exactly what both test suites ran.
         assert version == requirements[dist] == latest[dist], (dist, version)
+        if dist in ANYWHERE:
+            assert (python, abi, platforms) == ("py3", "none", ["any"]), (dist, python, abi, platforms)
+            seen.add((dist, python, "any"))
+            continue
+        if dist in PER_PLATFORM:
+            assert python == "py3" and abi == "none", (dist, python, abi)
+        else:
+            assert dist in BUNDLED and python in PYTHONS and abi == python, (dist, python, abi)
         kind = [p for p, suffix in PLATFORM_SUFFIXES.items() if all(t.endswith(suffix) for t in platforms)]
         assert len(kind) == 1 and kind[0] in data["platforms"], (dist, platforms)
         seen.add((dist, python, kind[0]))
-    assert len(seen) == len(wheels) == len(BUNDLED) * len(PYTHONS) * len(PLATFORM_SUFFIXES)
+    expected = (len(BUNDLED) * len(PYTHONS) * len(PLATFORM_SUFFIXES) + len(PER_PLATFORM) * len(PLATFORM_SUFFIXES)
+                + len(ANYWHERE))
+    assert len(seen) == len(wheels) == expected
     assert data["blender_version_min"] == "4.2.0"
 
 
@@ -59,3 +72,5 @@ def test_pip_download_asks_for_exactly_the_wheel_the_manifest_names():
     assert "numba==0.62.1" in args and args[args.index("-d") + 1] == "wheels"
     args = pip_download_command("xatlas-0.0.11-cp311-cp311-win_amd64.whl", "w")
     assert args[args.index("--python-version") + 1] == "3.11" and args[args.index("--platform") + 1] == "win_amd64"
+    args = pip_download_command("pyoidn-2.5.1.0-py3-none-win_amd64.whl", "w")
+    assert args[args.index("--abi") + 1] == "none" and args[args.index("--platform") + 1] == "win_amd64"

@@ -44,6 +44,12 @@ INSTALL_AND_BAKE = textwrap.dedent('''
     assert "GIBake" in nodes
     assert bpy.ops.gibake.remove_lightmaps() == {"FINISHED"}
     assert "GIBake" not in nodes
+    # The denoiser comes from the zip too: a bake with it loads pyoidn from the wheels.
+    scene.gibake.denoise = True
+    assert bpy.ops.gibake.bake() == {"FINISHED"}
+    for name in ("pyoidn", "cffi", "pycparser"):
+        assert sys.modules[name].__file__.startswith(wheels_dir), sys.modules[name].__file__
+    scene.gibake.denoise = False
     # `blender -b FILE --command gibake bake ...` runs the handler the extension registered
     # (the bpy module parses no command line, so the handler is called as Blender would).
     from bl_ext.user_default.gibake.addon import registration
@@ -81,10 +87,14 @@ def test_build_makes_one_zip_per_platform_without_tests(built_zips):
         assert "blender_manifest.toml" in names and "core/bake.py" in names
         assert not any(n.startswith(("tests/", "sample_blends/", "bench/", "tools/", ".")) for n in names)
         wheels = [n for n in names if n.endswith(".whl")]
-        # embreex, xatlas, numba, llvmlite, each for Python 3.11 (Blender 4.2–5.0) and 3.13 (5.1 on).
+        # embreex, xatlas, numba, llvmlite and cffi, each for Python 3.11 (Blender 4.2–5.0)
+        # and 3.13 (5.1 on); the denoiser's pyoidn and pycparser for every Python 3.
         tags = {(n.split("/")[-1].split("-")[0], n.split("-")[-3]) for n in wheels}
-        assert len(wheels) == 8 and tags == {(dist, python) for dist in ("embreex", "xatlas", "numba", "llvmlite")
-                                             for python in ("cp311", "cp313")}, (platform, wheels)
+        assert len(wheels) == 12 and tags == {(dist, python) for dist in ("embreex", "xatlas", "numba", "llvmlite",
+                                                                          "cffi")
+                                              for python in ("cp311", "cp313")} | {("pyoidn", "py3"),
+                                                                                   ("pycparser", "py3")}, \
+            (platform, wheels)
 
 
 def test_install_enable_and_bake_in_clean_user_folder(built_zips, tmp_path):

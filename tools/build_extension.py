@@ -3,7 +3,8 @@
 Run by `make extension`.  Uses the `blender_ext.py` command-line tool that the bpy wheel
 ships, so no Blender binary is needed.  Writes dist/gibake-<version>-<platform>.zip, one
 per platform, each with the wheels of every Python version the manifest lists (3.11 for
-Blender 4.2–5.0, 3.13 for 5.1 on): Blender's installer keeps those of its own Python.
+Blender 4.2–5.0, 3.13 for 5.1 on; `py3` wheels serve both): Blender's installer keeps
+those of its own Python.
 """
 
 import glob
@@ -31,11 +32,17 @@ def pip_download_command(filename: str, dest: str) -> list:
     """A `pip download` that fetches exactly this wheel: its Python, ABI and platform
     tags are read off the file name, so any Python can build every platform's zip."""
     dist, version, python_tag, abi_tag, platforms = wheel_tags(filename)
-    if not python_tag.startswith("cp") or not python_tag[2:].isdigit():
-        raise ValueError(f"{filename}: only CPython wheels are expected, not {python_tag}")
-    digits = python_tag[2:]
+    if python_tag.startswith("cp") and python_tag[2:].isdigit():
+        digits = python_tag[2:]
+        python_version = f"{digits[0]}.{digits[1:]}"
+    elif python_tag == "py3" and abi_tag == "none":
+        # One wheel for every Python 3 (pure Python, or a library loaded through cffi/ctypes):
+        # any Python 3 version selects it.
+        python_version = "3.11"
+    else:
+        raise ValueError(f"{filename}: only CPython or py3-none wheels are expected, not {python_tag}-{abi_tag}")
     args = [sys.executable, "-m", "pip", "download", "--disable-pip-version-check", "-q", "--no-deps",
-            "--only-binary=:all:", "--implementation", "cp", "--python-version", f"{digits[0]}.{digits[1:]}",
+            "--only-binary=:all:", "--implementation", "cp", "--python-version", python_version,
             "--abi", abi_tag, "-d", dest, f"{dist}=={version}"]
     for platform in platforms:
         args += ["--platform", platform]
