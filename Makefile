@@ -66,6 +66,7 @@ bench: $(STAMP)
 	$(PY) -m gibake.bench.gi_bench --out bench/results
 	$(PY) -m gibake.bench.gi_bench --out bench/results --lighting indirect --scenes cornell --resolution 128
 	$(PY) -m gibake.bench.ic_ao_bench --out bench/results
+	$(PY) -m gibake.bench.pbgi_bench --out bench/results
 
 bench-gi: $(STAMP)
 	$(PY) -m gibake.bench.gi_bench --out bench/results
