@@ -43,8 +43,8 @@ from .errors import BakeCancelled
 from .pbgi_points import TargetTexels, build_surfel_cloud, texel_spacing
 from .pbgi_raster import (DEFAULT_MAX_SOLID_ANGLE, DEFAULT_NEAR_RADII, DEFAULT_NEAR_SOLID_ANGLE, DEFAULT_RESOLUTION,
                           micro_buffer, radiance_table, render_range, reread_range, world_table)
-from .pbgi_receivers import (MIN_FREE_SHARE, Receivers, TexelLattice, concat_receivers, interior_texels,
-                             occluder_receivers, texel_receivers)
+from .pbgi_receivers import (MIN_FREE_SHARE, Receivers, TexelLattice, concat_receivers, flat_footprints,
+                             interior_texels, occluder_receivers, texel_receivers)
 from .pbgi_tree import DEFAULT_LEAF_SIZE, DEFAULT_MODE, build_tree, kernel_arrays, node_radiance, tree_surfel_radiance
 from .tracer import default_thread_count
 
@@ -171,12 +171,14 @@ class PbgiScene:
             probe = None if contact_probes is None else contact_probes[number]
             start = int(cloud.target_row_offsets[number])
             first = None
+            flat = flat_footprints(targets[number].texels, surface)
             if int(settings.lattice_stride) > 1:
-                lattice = TexelLattice(targets[number].texels, surface, interior_texels(surface, states), start,
+                lattice = TexelLattice(targets[number].texels, surface, interior_texels(surface, states, flat), start,
                                        int(settings.lattice_stride))
+                lattice.flat = flat
                 first = lattice.first_texels()
                 lattices.append((number, lattice, surface, probe, states))
-            receivers, free_share = texel_receivers(surface, start, states, probe, settings.edge_points, first)
+            receivers, free_share = texel_receivers(surface, start, states, probe, settings.edge_points, first, flat)
             parts.append(receivers)
             # Mostly covered texels (their value, a mean over few free points, is noisy or 0)
             # count as covered: hidden from afar, lit like their free neighbours.
@@ -323,7 +325,8 @@ class PbgiScene:
                 if len(render_texels):
                     mask = np.zeros(len(lattice.interior), bool)
                     mask[render_texels] = True
-                    receivers, _ = texel_receivers(surface, start, states, probe, self.settings.edge_points, mask)
+                    receivers, _ = texel_receivers(surface, start, states, probe, self.settings.edge_points, mask,
+                                                   lattice.flat)
                     added.append(receivers)
             if added:
                 new = concat_receivers(added)

@@ -16,6 +16,7 @@ bracketing corners lie on the texel's plane at the expected distance and agree w
 made once, on the first bounce's light; later bounces re-apply the same interpolation.
 """
 
+import math
 from dataclasses import dataclass
 
 import numpy as np
@@ -55,7 +56,8 @@ class Receivers:
         return len(self.positions)
 
 
-def texel_receivers(surface, row_offset=0, contact_states=None, contact_probe=None, edge_points=2, texel_rows=None):
+def texel_receivers(surface, row_offset=0, contact_states=None, contact_probe=None, edge_points=2, texel_rows=None,
+                    flat=None):
     """Receivers of a target's texels (core.texels.TexelSurface with k texels), serving
     rows row_offset + texel, and (k,) float32 each texel's free share of its footprint (1
     unless part of it touches another object).  texel_rows: (k,) bool, which texels get
@@ -71,7 +73,8 @@ def texel_receivers(surface, row_offset=0, contact_states=None, contact_probe=No
     if surface.position_dx is None:
         grid = np.zeros(k, bool)
     else:
-        grid = (~surface.footprint_inside | (states == PARTIAL)) & (states != FULL)
+        inside = surface.footprint_inside if flat is None else np.asarray(flat, bool)
+        grid = (~inside | (states == PARTIAL)) & (states != FULL)
     wanted = np.ones(k, bool) if texel_rows is None else np.asarray(texel_rows, bool)
     grid &= wanted
     single = np.flatnonzero(~grid & (states != FULL) & wanted)
@@ -198,9 +201,55 @@ def concat_receivers(parts):
                        ("positions", "normals", "geometric", "row", "weight")))
 
 
-def interior_texels(surface, contact_states=None):
-    """(k,) bool texels the lattice may interpolate: wholly inside their triangle, free."""
-    inside = np.ones(len(surface.positions), bool) if surface.footprint_inside is None else surface.footprint_inside
+def flat_footprints(texels, surface):
+    """(k,) bool texels whose footprint lies on one plane: wholly inside their triangle, or
+    across an edge to a coplanar triangle of the same chart (a quad's diagonal), seen from
+    its 3 × 3 block of texels: all present, on the texel's plane, each at its distance.
+    Their value is the plane's at the texel's centre, as for an interior texel; only a
+    footprint across a fold, a chart's border or a contact needs its points' mean.
+    texels: core.texels.TexelSet; surface: its core.texels.TexelSurface."""
+    k = len(surface.positions)
+    inside = np.ones(k, bool) if surface.footprint_inside is None else np.asarray(surface.footprint_inside, bool)
+    candidates = np.flatnonzero(~inside)
+    if surface.position_dx is None or not len(candidates):
+        return inside.copy()
+    width, height = texels.width, texels.height
+    index = np.full(width * height, -1, np.int64)
+    index[texels.texel_index] = np.arange(k)
+    col = texels.texel_index[candidates] % width
+    line = texels.texel_index[candidates] // width
+    positions = surface.positions.astype(np.float64)
+    normals = surface.geometric_normals.astype(np.float64)
+    size = 0.5 * (np.linalg.norm(surface.position_dx[candidates], axis=1)
+                  + np.linalg.norm(surface.position_dy[candidates], axis=1))
+    ok = size > 0.0
+    for dc in (-1, 0, 1):
+        for dr in (-1, 0, 1):
+            if dc == 0 and dr == 0:
+                continue
+            c, r = col + dc, line + dr
+            q = np.full(len(candidates), -1, np.int64)
+            valid = (c >= 0) & (c < width) & (r >= 0) & (r < height)
+            q[valid] = index[r[valid] * width + c[valid]]
+            ok &= q >= 0
+            q = np.maximum(q, 0)
+            n = normals[candidates]
+            d = positions[q] - positions[candidates]
+            ok &= np.einsum("ij,ij->i", n, normals[q]) >= LATTICE_COSINE
+            ok &= np.abs(np.einsum("ij,ij->i", n, d)) <= LATTICE_PLANE_TEXELS * size
+            ok &= np.linalg.norm(d, axis=1) <= LATTICE_DISTANCE_SLACK * math.hypot(dc, dr) * size
+    out = inside.copy()
+    out[candidates[ok]] = True
+    return out
+
+
+def interior_texels(surface, contact_states=None, flat=None):
+    """(k,) bool texels the lattice may interpolate: free, and wholly inside their triangle
+    (or, given flat (k,) bool, those of flat_footprints)."""
+    if flat is not None:
+        inside = np.asarray(flat, bool)
+    else:
+        inside = np.ones(len(surface.positions), bool) if surface.footprint_inside is None else surface.footprint_inside
     if contact_states is not None:
         inside = inside & (np.asarray(contact_states) == FREE)
     return inside.copy()

@@ -138,8 +138,9 @@ def test_closed_emissive_box_furnace(bounces):
 
 def test_irradiance_at_points_matches_the_texels():
     """PBGI at arbitrary points (what a cache record would ask) equals it at the texels."""
+    # Every texel rendered (no lattice interpolation), so each one is its own receiver's value.
     scene, geometry, (surface,) = pbgi_scene([patch(), disk("Disk", 1.0, 1.0, segments=64, emission=1.0)], 4,
-                                             occluder_receivers=False)
+                                             occluder_receivers=False, lattice_stride=1)
     texels = scene.split_rows(emission_only(scene))[0]
     zero = np.zeros((scene.cloud.row_count, 3), np.float32)
     points = scene.irradiance_at(surface.positions, surface.shading_normals, zero, with_emission=True)
