@@ -81,6 +81,9 @@ _NEIGHBOUR = np.array([[1, 2, 3, 4], [3, 4, 0, -1], [4, 3, 0, -1], [2, 1, 0, -1]
 # Buckets of the per-receiver depth sort (log depth): a bucket spans ~0.3 % of depth on a
 # room-sized range, far below what layers (element extents) resolve.
 SORT_BUCKETS = 4096
+# ... sorted in two passes of this many buckets (SORT_RADIX² = SORT_BUCKETS).
+SORT_RADIX_BITS = 6
+SORT_RADIX = 1 << SORT_RADIX_BITS
 # Elements continue a pixel's first layer when their bounds touch the layer's, with a gap
 # allowed of this fraction of both boxes' sizes per axis (float rounding, and the bounds of
 # a surface's neighbouring pieces that only touch at a corner).
@@ -459,36 +462,35 @@ def _cover_pixels(face, pa, pb, m, res, face_offset, pixel_weight, clamped, take
         f = area * inv_pixel_area
         share = _deposit_exact(p, f, clamped, taken)
         return share * _partial_weight(face, area, ca, cb, f, pixel_weight[p])
-    # Orientation, so the edge functions below are positive inside.
-    orient = 0.0
-    for k in range(m):
-        j = k + 1 if k + 1 < m else 0
-        orient += pa[k] * pb[j] - pa[j] * pb[k]
-    sign = 1.0 if orient >= 0.0 else -1.0
     weight = 0.0
     for i in range(i0, i1 + 1):
         x0 = -1.0 + i * pixel
+        x1 = x0 + pixel
         c = _clip_axis(pa, pb, m, 0, x0, True, qa, qb)
-        c = _clip_axis(qa, qb, c, 0, x0 + pixel, False, ra, rb)
+        c = _clip_axis(qa, qb, c, 0, x1, False, ra, rb)
         if c < 3:
             continue
-        for j in range(j0, j1 + 1):
-            y0 = b_lo + j * pixel
-            # A pixel whose four corners are inside every edge is wholly covered.
-            inside = True
-            for k in range(m):
-                kk = k + 1 if k + 1 < m else 0
-                ex, ey = pa[kk] - pa[k], pb[kk] - pb[k]
-                for corner in range(4):
-                    cx = x0 + (pixel if corner & 1 else 0.0)
-                    cy = y0 + (pixel if corner & 2 else 0.0)
-                    if sign * (ex * (cy - pb[k]) - ey * (cx - pa[k])) < 0.0:
-                        inside = False
-                        break
-                if not inside:
-                    break
+        # The column's strip of the polygon: its rows, and the rows it covers wholly.  A
+        # convex polygon's lower edge is convex and its upper one concave along the strip,
+        # so their extremes over it are at its two sides.
+        strip_lo, strip_hi = 1e30, -1e30
+        for k in range(c):
+            strip_lo, strip_hi = min(strip_lo, rb[k]), max(strip_hi, rb[k])
+        ja = max(min(int((strip_lo - b_lo) / pixel), rows - 1), j0)
+        jb = min(max(min(int((strip_hi - b_lo) / pixel), rows - 1), 0), j1)
+        full_lo, full_hi = 1e30, -1e30
+        if lo_a <= x0 and hi_a >= x1:
+            l0, h0 = _span_at(pa, pb, m, x0)
+            l1, h1 = _span_at(pa, pb, m, x1)
+            full_lo, full_hi = max(l0, l1), min(h0, h1)
+        for j in range(ja, jb + 1):
             p = base + j * res + i
-            if inside:
+            if taken[p] >= 1.0:
+                # Nothing is left of the pixel (what is drawn later adds nothing there).
+                clamped[p] = True
+                continue
+            y0 = b_lo + j * pixel
+            if y0 >= full_lo and y0 + pixel <= full_hi:
                 weight += _deposit_exact(p, 1.0, clamped, taken) * pixel_weight[p]
                 continue
             d = _clip_axis(ra, rb, c, 1, y0, True, qa, qb)
@@ -500,6 +502,24 @@ def _cover_pixels(face, pa, pb, m, res, face_offset, pixel_weight, clamped, take
             share = _deposit_exact(p, f, clamped, taken)
             weight += share * _partial_weight(face, area, ca, cb, f, pixel_weight[p])
     return weight
+
+
+@njit(inline="always")
+def _span_at(pa, pb, m, x):
+    """(lowest, highest) b where the vertical line a = x meets convex polygon (pa, pb)[:m]
+    ((1e30, −1e30) when it misses it)."""
+    lo, hi = 1e30, -1e30
+    for k in range(m):
+        kk = k + 1 if k + 1 < m else 0
+        a0, a1 = pa[k], pa[kk]
+        if (a0 - x) * (a1 - x) > 0.0:
+            continue
+        if a0 == a1:
+            lo, hi = min(lo, pb[k], pb[kk]), max(hi, pb[k], pb[kk])
+            continue
+        y = pb[k] + (x - a0) / (a1 - a0) * (pb[kk] - pb[k])
+        lo, hi = min(lo, y), max(hi, y)
+    return lo, hi
 
 
 @njit(inline="always")
@@ -652,7 +672,9 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
     cut_i = np.empty((cap, 3), np.int64)  # kind, index, id
     cut_f = np.empty((cap, 6))  # depth, direction (3, local), solid angle, above (0/1)
     order = np.empty(cap, np.int64)
-    bucket_count = np.zeros(SORT_BUCKETS + 1, np.int64)
+    spare = np.empty(cap, np.int64)
+    keys = np.empty(cap, np.int64)
+    bucket_count = np.zeros(SORT_RADIX + 1, np.int64)
     local = np.empty((16, 3))
     poly0 = np.empty((32, 3))
     poly1 = np.empty((32, 3))
@@ -725,6 +747,8 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
                     cut_i = _grow_rows_i(cut_i, cap)
                     cut_f = _grow_rows_f(cut_f, cap)
                     order = np.empty(cap, np.int64)
+                    spare = np.empty(cap, np.int64)
+                    keys = np.empty(cap, np.int64)
                 for q in range(node_polygons[node], node_polygons[node + 1]):
                     c0 = corner_offsets[q]
                     b = polygon_bin[q]
@@ -782,6 +806,8 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
                     cut_i = _grow_rows_i(cut_i, cap)
                     cut_f = _grow_rows_f(cut_f, cap)
                     order = np.empty(cap, np.int64)
+                    spare = np.empty(cap, np.int64)
+                    keys = np.empty(cap, np.int64)
                 inv = 1.0 / d
                 cut_i[cut, 1], cut_i[cut, 2] = i, NODE_SLOTS * m_nodes + i
                 cut_f[cut, 0] = d
@@ -803,7 +829,7 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
                     cut_f[cut, 5] = 1.0 if above else 0.0
                 cut += 1
         # 2. Front to back.
-        _depth_order(cut_f, cut, bucket_count, order)
+        _depth_order(cut_f, cut, bucket_count, order, keys, spare)
         light_r, light_g, light_b = 0.0, 0.0, 0.0
         saw = 0
         seen = 0.0
@@ -920,10 +946,11 @@ def radiance_table(colours, surfel_radiance):
 
 
 @njit(inline="always")
-def _depth_order(cut_f, n, count, order):
-    """order[:n] = indices of the elements nearest first (depth cut_f[:n, 0]): a counting sort on log depth in
-    SORT_BUCKETS buckets over this range (ties keep traversal order, so it is
-    deterministic), linear in n where a comparison sort costs several times more."""
+def _depth_order(cut_f, n, count, order, keys, spare):
+    """order[:n] = indices of the elements nearest first (depth cut_f[:n, 0]): each takes
+    one of SORT_BUCKETS buckets of log depth over this range, and a stable radix sort on
+    those (two digits of SORT_RADIX) orders them; ties keep traversal order, so it is
+    deterministic.  Linear in n, and with few buckets per digit cheap for small cuts."""
     if n == 0:
         return
     lo, hi = 1e300, -1e300
@@ -932,15 +959,27 @@ def _depth_order(cut_f, n, count, order):
         lo = min(lo, v)
         hi = max(hi, v)
     scale = (SORT_BUCKETS - 1) / (hi - lo) if hi > lo else 0.0
+    for i in range(n):
+        keys[i] = int((math.log(max(cut_f[i, 0], 1e-30)) - lo) * scale)
+        order[i] = i
+    _radix_pass(keys, order, spare, n, count, 0)
+    _radix_pass(keys, spare, order, n, count, 1)
+
+
+@njit(inline="always")
+def _radix_pass(keys, src, dst, n, count, digit):
+    """Stable counting sort of src[:n] (element indices) by digit `digit` (SORT_RADIX
+    wide) of keys[element], into dst."""
+    shift = SORT_RADIX_BITS * digit
+    mask = SORT_RADIX - 1
     count[:] = 0
     for i in range(n):
-        k = int((math.log(max(cut_f[i, 0], 1e-30)) - lo) * scale)
-        count[k + 1] += 1
-    for k in range(SORT_BUCKETS):
+        count[((keys[src[i]] >> shift) & mask) + 1] += 1
+    for k in range(SORT_RADIX):
         count[k + 1] += count[k]
     for i in range(n):
-        k = int((math.log(max(cut_f[i, 0], 1e-30)) - lo) * scale)
-        order[count[k]] = i
+        k = (keys[src[i]] >> shift) & mask
+        dst[count[k]] = src[i]
         count[k] += 1
 
 
