@@ -83,7 +83,7 @@ class PbgiSettings:
     near_radii: float = DEFAULT_NEAR_RADII
     edge_points: int = 2
     lattice_stride: int = 4
-    lattice_tolerance: float = 0.05
+    lattice_tolerance: float = 0.15
     two_sided_targets: bool = False
     occluder_receivers: bool = True
     record_budget_bytes: int = DEFAULT_RECORD_BUDGET

@@ -47,8 +47,8 @@ from numba import njit
 from .geometry import FLAT_COSINE
 from .pbgi_tree import MODE_BINS, MODE_MEAN, MEAN_NORMAL_FLOOR
 
-DEFAULT_RESOLUTION = 10
-DEFAULT_MAX_SOLID_ANGLE = 0.03
+DEFAULT_RESOLUTION = 8
+DEFAULT_MAX_SOLID_ANGLE = 0.3
 # Surfels drawn as exact polygons: solid angle above this (sr), or nearer than
 # NEAR_RADII × their radius.
 DEFAULT_NEAR_SOLID_ANGLE = 0.0

@@ -12,6 +12,11 @@ from gibake.core.texel_rays import contact_states
 from gibake.core.texels import rasterize_texels, texel_surface
 
 
+# The fine settings the analytic and artifact bounds below hold at (the defaults trade a
+# coarser cut and raster for speed; tests of the defaults state their own bounds).
+FINE = {"max_solid_angle": 0.03, "raster_resolution": 10, "lattice_tolerance": 0.05}
+
+
 def disk(name, radius, z, segments=128, facing=-1.0, emission=None):
     """A flat disk (triangle fan) of `radius` in the plane z, facing ±z."""
     angles = np.arange(segments) * 2.0 * math.pi / segments

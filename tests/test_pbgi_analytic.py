@@ -10,7 +10,7 @@ import pytest
 from gibake.core.lights import WorldLight
 from scenes import box, floor, quad
 
-from pbgi_helpers import disk, emission_only, pbgi_scene, world_points
+from pbgi_helpers import FINE, disk, emission_only, pbgi_scene, world_points
 
 
 def disk_view_factor(radius, height, offset):
@@ -39,7 +39,7 @@ def patch(**kw):
 @pytest.mark.parametrize("height", [0.5, 1.0, 2.0])
 def test_emitting_disk_on_the_axis_gives_its_view_factor(height):
     scene, geometry, (surface,) = pbgi_scene([patch(), disk("Disk", 1.0, height, segments=256, emission=1.0)], 8,
-                                             occluder_receivers=False)
+                                             occluder_receivers=False, **FINE)
     values = scene.split_rows(emission_only(scene))[0][:, 0]
     offset = np.linalg.norm(world_points(geometry, surface)[:, :2], axis=1)
     expected = np.array([disk_view_factor(1.0, height, a) for a in offset])
@@ -50,7 +50,7 @@ def test_emitting_disk_on_the_axis_gives_its_view_factor(height):
 
 @pytest.mark.parametrize("height", [0.5, 2.0])
 def test_occluding_disk_on_the_axis_occludes_its_view_factor(height):
-    scene, geometry, (surface,) = pbgi_scene([patch(), disk("Disk", 1.0, height, segments=256)], 8)
+    scene, geometry, (surface,) = pbgi_scene([patch(), disk("Disk", 1.0, height, segments=256)], 8, **FINE)
     ao = scene.split_rows(scene.ambient_occlusion(np.inf))[0]
     offset = np.linalg.norm(world_points(geometry, surface)[:, :2], axis=1)
     expected = np.array([1.0 - disk_view_factor(1.0, height, a) for a in offset])
@@ -69,7 +69,7 @@ def test_floor_beside_a_wall(distance, height):
     is infinitely wide (and ½ at any distance when it is infinitely high); this wall is 100
     wide, so each texel is held to its exact view factor of it."""
     inst = wall(distance, height)
-    scene, geometry, (surface,) = pbgi_scene([patch(), inst], 4)
+    scene, geometry, (surface,) = pbgi_scene([patch(), inst], 4, **FINE)
     ao = scene.split_rows(scene.ambient_occlusion(np.inf))[0]
     points = world_points(geometry, surface)
     expected = np.array([1.0 - polygon_view_factor(np.array([0.0, 0.0, 1.0]), inst.local_positions - p)
@@ -126,7 +126,7 @@ def closed_room(emission, albedo):
 def test_closed_emissive_box_furnace(bounces):
     """Emission Le, albedo ρ: after k bounces Le (1 − ρ^(k+1)) / (1 − ρ) everywhere."""
     le, rho = 1.0, 0.5
-    scene, _, _ = pbgi_scene([closed_room(le, rho)], 24)
+    scene, _, _ = pbgi_scene([closed_room(le, rho)], 24, **FINE)
     direct = emission_only(scene)
     light = direct + scene.indirect(direct, bounces)
     values = scene.split_rows(light)[0][:, 0]
@@ -148,3 +148,40 @@ def test_irradiance_at_points_matches_the_texels():
     inside = surface.footprint_inside
     assert inside.sum() >= 4
     np.testing.assert_allclose(points[inside], texels[inside], rtol=1e-6, atol=1e-7)
+
+
+@pytest.mark.parametrize("case", ["emitting disk", "occluding disk", "wall", "furnace"])
+def test_defaults_within_stated_bounds(case):
+    """The default settings (a cut of 0.3 sr, an 8-pixel raster, lattice tolerance 0.15)
+    on the cases above: clusters drawn whole up to 0.3 sr overhang the disk's rim (its
+    fan's slivers) and a coarser raster weighs its pixels coarser, so the bounds are
+    wider than at FINE (docs/pbgi.md has the figures)."""
+    if case in ("emitting disk", "occluding disk"):
+        for height in (0.5, 1.0, 2.0):
+            emit = case == "emitting disk"
+            scene, geometry, (surface,) = pbgi_scene(
+                [patch(), disk("Disk", 1.0, height, segments=256, emission=1.0 if emit else None)], 8,
+                occluder_receivers=False)
+            offset = np.linalg.norm(world_points(geometry, surface)[:, :2], axis=1)
+            expected = np.array([disk_view_factor(1.0, height, a) for a in offset])
+            if emit:
+                np.testing.assert_allclose(scene.split_rows(emission_only(scene))[0][:, 0], expected, rtol=0.06)
+            else:
+                ao = scene.split_rows(scene.ambient_occlusion(np.inf))[0]
+                np.testing.assert_allclose(ao, 1.0 - expected, atol=0.02)
+    elif case == "wall":
+        for distance, height in ((0.5, 1.0), (2.0, 1.0), (1.0, 200.0)):
+            inst = wall(distance, height)
+            scene, geometry, (surface,) = pbgi_scene([patch(), inst], 4)
+            ao = scene.split_rows(scene.ambient_occlusion(np.inf))[0]
+            expected = np.array([1.0 - polygon_view_factor(np.array([0.0, 0.0, 1.0]), inst.local_positions - p)
+                                 for p in world_points(geometry, surface)])
+            np.testing.assert_allclose(ao, expected, atol=0.008)
+    else:
+        le, rho = 1.0, 0.5
+        scene, _, _ = pbgi_scene([closed_room(le, rho)], 24)
+        direct = emission_only(scene)
+        for bounces in (0, 3):
+            values = scene.split_rows(direct + scene.indirect(direct, bounces))[0][:, 0]
+            expected = le * (1.0 - rho ** (bounces + 1)) / (1.0 - rho)
+            assert abs(values.mean() / expected - 1.0) < 0.008

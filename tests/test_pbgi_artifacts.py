@@ -18,7 +18,7 @@ from gibake.core.texels import rasterize_texels, texel_surface
 from gibake.core.tracer import Tracer
 from scenes import box, floor, quad
 
-from pbgi_helpers import pbgi_scene, world_points
+from pbgi_helpers import FINE, pbgi_scene, world_points
 
 RES = 24
 
@@ -103,7 +103,7 @@ def test_chart_seams_leave_no_step(stride, bound):
     of surface up to the seam has its surfel, so neither side sees a gap.  The receiver
     lattice (stride 4) interpolates within its tolerance, which may add a little."""
     wall = quad("Wall", [(-2, 1.0, 0), (-2, 1.0, 1.5), (2, 1.0, 1.5), (2, 1.0, 0)])
-    scene, geometry, surfaces = pbgi_scene(two_halves() + [wall], 32, lattice_stride=stride)
+    scene, geometry, surfaces = pbgi_scene(two_halves() + [wall], 32, **{**FINE, "lattice_stride": stride})
     ao = scene.split_rows(scene.ambient_occlusion(np.inf))
     left, right = (world_points(geometry, s) for s in surfaces)
     # The scene is symmetric about the seam: each left texel within 0.3 of it has a mirror.
@@ -121,7 +121,7 @@ def test_no_popping_along_a_profile_in_front_of_a_wall():
     wall = quad("Wall", [(-30, 0.0, 0), (-30, 0.0, 1.0), (30, 0.0, 1.0), (30, 0.0, 0)])
     ground = quad("Ground", [(-0.25, 0.05, 0), (0.25, 0.05, 0), (0.25, 2.05, 0), (-0.25, 2.05, 0)],
                   uv_corners=[(0, 0), (1, 0), (1, 1), (0, 1)], is_target=True)
-    scene, geometry, (surface,) = pbgi_scene([ground, wall], 64)
+    scene, geometry, (surface,) = pbgi_scene([ground, wall], 64, **FINE)
     ao = scene.split_rows(scene.ambient_occlusion(np.inf))[0]
     d = world_points(geometry, surface)[:, 1]
     h = 1.0
