@@ -686,7 +686,10 @@ def scene_targets(runs, cycles_runs, metric="rmse"):
     if brute and pbgi:
         # PBGI at its defaults against brute force at the error of its 256 samples.
         at = [r for r in brute if r["samples"] == PBGI_TARGET_BRUTE_SAMPLES] or [brute[-1]]
-        default = [r for r in pbgi if r["settings"].get("max_solid_angle") == 0.03] or pbgi
+        from gibake.core.settings import setting_named
+
+        omega = setting_named("max_solid_angle").default
+        default = [r for r in pbgi if r["settings"].get("max_solid_angle") == omega] or pbgi
         run = default[0]
         out["pbgi"] = {"metric": metric, "brute_samples": at[0]["samples"], "brute_error": at[0][metric],
                        "brute_seconds": at[0]["seconds"], "pbgi_error": run[metric], "pbgi_seconds": run["seconds"],

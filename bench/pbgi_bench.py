@@ -47,13 +47,13 @@ CURVES = {
         ("brute", "brute", {}, "samples", (16, 64, 256)),
         ("ic", "ic", {}, "record_rays", (256, 512, 1024)),
         ("pbgi Ω", "pbgi", {}, "max_solid_angle", (0.3, 0.1, 0.03)),
-        ("pbgi raster", "pbgi", {}, "raster_resolution", (6, 16)),
+        ("pbgi raster", "pbgi", {}, "raster_resolution", (6, 12)),
     ),
     "ao": (
         ("brute", "brute", {}, "samples", (16, 64, 256)),
         ("ic", "ic", {}, "record_rays", (256, 1024)),
         ("pbgi Ω", "pbgi", {}, "max_solid_angle", (0.3, 0.1, 0.03)),
-        ("pbgi raster", "pbgi", {}, "raster_resolution", (6, 16)),
+        ("pbgi raster", "pbgi", {}, "raster_resolution", (6, 12)),
     ),
 }
 TARGET_SPEEDUP = 3.0
@@ -146,7 +146,10 @@ def run_curves(scene, lighting, resolution, threads, repeats, ref, noise, mask):
 def target(runs, lighting):
     """PBGI at its defaults against brute force at TARGET_BRUTE_SAMPLES."""
     brute = [r for r in runs if r["method"] == "brute" and r["settings"]["samples"] == TARGET_BRUTE_SAMPLES]
-    default = [r for r in runs if r["curve"] == "pbgi Ω" and r["settings"]["max_solid_angle"] == 0.03]
+    from gibake.core.settings import setting_named
+
+    omega = setting_named("max_solid_angle").default
+    default = [r for r in runs if r["curve"] == "pbgi Ω" and r["settings"]["max_solid_angle"] == omega]
     if not brute or not default:
         return None
     b, p = brute[0], default[0]

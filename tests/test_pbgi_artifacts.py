@@ -23,7 +23,7 @@ from pbgi_helpers import FINE, pbgi_scene, world_points
 RES = 24
 
 
-def brute_ao(instances, resolution, distance, samples=2048):
+def brute_ao(instances, resolution, distance, samples=2048, seed=3):
     """Brute-force AO per target (list of (k,) arrays), the estimator PBGI must match."""
     geometry = build_scene_geometry(list(instances))
     out = []
@@ -35,7 +35,7 @@ def brute_ao(instances, resolution, distance, samples=2048):
             texels = rasterize_texels(np.asarray(inst.corner_uvs)[kept], resolution, resolution)
             surface = texel_surface(texels, geometry, geometry.instance_triangle_ranges[index][0])
             probe = contact_probe_for(geometry, index)
-            out.append(ao_brute_force(tracer, surface, samples, distance, seed=3, contact_probe=probe))
+            out.append(ao_brute_force(tracer, surface, samples, distance, seed=seed, contact_probe=probe))
             if probe is not None:
                 probe.tracer.close()
     return out
@@ -217,11 +217,16 @@ def test_error_falls_as_the_cut_tightens_and_the_raster_grows():
     default cut is well below a coarse cut's, and a fine cut with a larger raster lower
     still (docs/pbgi.md has the curve)."""
     instances = box_on_floor()
-    reference = np.concatenate(brute_ao(instances, RES, 2.0, samples=8192))
+    # Two references with their own seeds: their difference is the reference's own noise,
+    # taken out of every error (it is of the size of PBGI's error at fine cuts).
+    a, b = (np.concatenate(brute_ao(instances, RES, 2.0, samples=8192, seed=seed)) for seed in (3, 4))
+    reference, noise = 0.5 * (a + b), float(np.mean((a - b) ** 2) / 4)
     errors = {}
     for omega, raster in ((1.0, 6), (0.3, 10), (0.1, 10), (0.03, 16)):
-        scene, _, _ = pbgi_scene(instances, RES, max_solid_angle=omega, raster_resolution=raster)
+        # Every texel rendered: the lattice's interpolation error (its tolerance) is not
+        # the cut's and would hide it.
+        scene, _, _ = pbgi_scene(instances, RES, max_solid_angle=omega, raster_resolution=raster, lattice_stride=1)
         ao = np.concatenate(scene.split_rows(scene.ambient_occlusion(2.0)))
-        errors[omega] = math.sqrt(np.mean((ao - reference) ** 2))
-    assert errors[1.0] > errors[0.3] > errors[0.03]
-    assert errors[0.1] < 0.6 * errors[1.0]
+        errors[omega] = math.sqrt(max(np.mean((ao - reference) ** 2) - noise, 0.0))
+    assert errors[1.0] > errors[0.3] > errors[0.03], errors
+    assert errors[0.1] < 0.6 * errors[1.0], errors

@@ -21,6 +21,7 @@ OCCLUDER_DIRECT_SAMPLES = 16
 # and each later bounce (a re-read of the recorded weights).
 RENDER_PASSES = 2.0
 REREAD_PASSES = 0.1
+AO_LATTICE_TOLERANCE = 0.05
 
 
 def _setting(name, kind, default, help, **kwargs):
@@ -29,10 +30,10 @@ def _setting(name, kind, default, help, **kwargs):
 
 
 SETTINGS = (
-    _setting("max_solid_angle", "float", 0.03, "largest solid angle a cluster of surfels may subtend and still be "
+    _setting("max_solid_angle", "float", 0.3, "largest solid angle a cluster of surfels may subtend and still be "
              "drawn whole into a receiver's raster: smaller is more exact and slower", minimum=0.0,
              exclusive_minimum=True, maximum=6.2832, soft_min=0.005, soft_max=0.5, unit="sr", metavar="SR"),
-    _setting("raster_resolution", "int", 10, "pixels per side of each receiver's hemicube raster (even)",
+    _setting("raster_resolution", "int", 8, "pixels per side of each receiver's hemicube raster (even)",
              minimum=2, maximum=64, soft_min=4, soft_max=32, unit="pixels", metavar="N", label="Raster Resolution"),
     _setting("surfel_density", "float", 1.0, "surfels per texel edge on objects without a lightmap (their spacing "
              "is the targets' texel size over this)", minimum=0.0, exclusive_minimum=True, maximum=16.0,
@@ -44,9 +45,15 @@ def pbgi_settings(settings):
     """core.pbgi.PbgiSettings of a bake's settings."""
     from ..pbgi import PbgiSettings
 
+    extra = {}
+    if settings.lighting == "ao":
+        # AO changes within a texel or two of every contact, where the receiver lattice's
+        # interpolation (its default tolerance suits smooth indirect light) would dominate
+        # the error (docs/pbgi.md, Receivers).
+        extra["lattice_tolerance"] = AO_LATTICE_TOLERANCE
     return PbgiSettings(max_solid_angle=float(settings.max_solid_angle),
                         raster_resolution=int(settings.raster_resolution),
-                        surfel_density=float(settings.surfel_density))
+                        surfel_density=float(settings.surfel_density), **extra)
 
 
 class PointBasedGI(Estimator):
