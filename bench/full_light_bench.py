@@ -125,10 +125,10 @@ class Reference:
 
     def set_mismatched(self, pixels):
         """Mark the texels where a well-converged gibake bake (pixels) and the reference
-        differ by more than MISMATCH × the mean level: where the two bakers follow
-        different rules (Suzanne's eyes pass through its head: Cycles bakes their texels
-        inside the head dark, gibake tests contact with other objects only).  Every metric
-        is also given without them ('matched_…').  Returns their count."""
+        differ by more than MISMATCH × the mean level: where the two bakers would follow
+        different rules (such as the back-facing texels in Suzanne's eye-socket folds,
+        which gibake once shaded from the front: docs/algorithms.md, Back-facing texels).
+        Every metric is also given without them ('matched_…').  Returns their count."""
         for n in self.names:
             difference = np.abs(pixels[n][..., :3].astype(np.float64) - self.mean[n]).mean(axis=2)
             self.mismatched[n] = self.mask[n] & (pixels[n][..., 3] > 0) & (difference > MISMATCH * self.level)

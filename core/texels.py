@@ -180,6 +180,8 @@ class TexelSurface:
         off the triangle's edges toward its interior (see texel_surface).
     shading_normals: (k, 3) float32 unit, interpolated split normals.
     geometric_normals: (k, 3) float32 unit face normals.
+    (Both, and corner_normals, turned over at back-facing texels, whose shading normal
+    points behind the face: see texel_surface.)
     scene_triangle: (k,) int32 index into SceneGeometry's triangles.
     position_dx, position_dy: (k, 3) float32 world-space change per texel step in x, y
         (the texel's footprint), or None for point samples.
@@ -234,6 +236,16 @@ def texel_surface(texels: TexelSet, geometry, triangle_offset: int) -> TexelSurf
     length = np.linalg.norm(normals, axis=1, keepdims=True)
     # Opposing corner normals can cancel; the face normal is the only sensible fallback.
     normals = np.where(length > 1e-6, normals / np.maximum(length, 1e-300), geometric)
+    corner_normals = geometry.corner_normals[scene_tri]
+    # Cycles' bake shades a texel as if seen from along its smooth normal, so where that
+    # normal points behind the face (a fold of a smooth mesh, flipped custom normals) it
+    # shades the face's back: both normals turn over, and its rays leave from the back
+    # side (docs/algorithms.md, Back-facing texels).
+    back = np.einsum("kj,kj->k", normals, geometric) < 0.0
+    if back.any():
+        normals[back] = -normals[back]
+        geometric[back] = -geometric[back]  # (fancy indexing made copies of both)
+        corner_normals[back] = -corner_normals[back]
     position_dx = np.einsum("kc,kcj->kj", texels.bary_dx, corners)
     position_dy = np.einsum("kc,kcj->kj", texels.bary_dy, corners)
     return TexelSurface(
@@ -248,7 +260,7 @@ def texel_surface(texels: TexelSet, geometry, triangle_offset: int) -> TexelSurf
         bary_dx=texels.bary_dx,
         bary_dy=texels.bary_dy,
         corners=corners.astype(np.float32),
-        corner_normals=geometry.corner_normals[scene_tri],
+        corner_normals=corner_normals,
         terminator_offset=float(geometry.instances[geometry.triangle_instance[triangle_offset]].terminator_offset)
         if len(scene_tri) else DEFAULT_GEOMETRY_OFFSET,
         footprint_width=texels.footprint_width,
