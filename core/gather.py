@@ -147,6 +147,32 @@ def _lookup_hits(triangle, u, v, distance, directions, rows, triangle_target, tr
     return looked
 
 
+_NO_ROWS = np.zeros(0, np.int64)
+_NO_LIGHT = np.zeros((0, 3))
+
+
+@njit(nogil=True, cache=True)
+def _evaluated_light(evaluated, direct, albedo, onward_rows, onward, out):
+    """out[evaluated[i]] = ρ_i · (direct_i + what the hit's onward ray brings back) for
+    the hits evaluated on the spot (PreparedHits.evaluated (b,), direct (b, 3) float64,
+    albedo (b, 3) float32; onward (c, 3) float64 at rows onward_rows (c,) of them, or
+    empty), in one pass without the GIL: run at every level for every stratum chunk,
+    the array operations it replaces cost more than the lookups beside it.  Same
+    operations in the same order as the array form, so the same bits."""
+    for i in range(evaluated.shape[0]):
+        r = evaluated[i]
+        for k in range(3):
+            out[r, k] = direct[i, k]
+    for j in range(onward_rows.shape[0]):
+        r = evaluated[onward_rows[j]]
+        for k in range(3):
+            out[r, k] += onward[j, k]
+    for i in range(evaluated.shape[0]):
+        r = evaluated[i]
+        for k in range(3):
+            out[r, k] *= albedo[i, k]
+
+
 def bilinear_lookup(image, uv):
     """(m, 3) float64 bilinear samples of one (res, res, 3) float32 image at (m, 2) UVs, as
     the gather reads lightmaps (_lookup_hits, through one triangle whose barycentric u, v
@@ -326,10 +352,10 @@ class HitLight:
         """(m, 3) float64 ρ · B_level at prepared hits (prepared to a depth ≥ level)."""
         values = np.zeros((hits.count, 3))
         if len(hits.evaluated):
-            light = hits.direct.copy()
+            onward_rows, onward = _NO_ROWS, _NO_LIGHT
             if level >= 1 and hits.onward is not None and hits.onward.count:
-                light[hits.onward_rows] += self.outgoing_prepared(hits.onward, level - 1)
-            values[hits.evaluated] = light * hits.albedo
+                onward_rows, onward = hits.onward_rows, self.outgoing_prepared(hits.onward, level - 1)
+            _evaluated_light(hits.evaluated, hits.direct, hits.albedo, onward_rows, onward, values)
         if len(hits.looked_up):
             self._lookup(hits.triangle, hits.u, hits.v, None, None, hits.looked_up, level, hits.looked_albedo,
                          check=False, out=values)
