@@ -96,6 +96,13 @@ class EstimateJob:
         specs = [PassSpec(kind, order, params) for order in range(len(self.targets))]
         return (yield from self.run_passes(specs, f"{message} {self.targets_label}"))
 
+    def run_direct_light(self):
+        """The whole bake as one direct-light pass per texel (brute force's, without
+        adaptive sampling): what a method that only caches or renders the bounces bakes for
+        `--lighting direct`.  Returns [values] per target."""
+        self.plan(1)
+        return (yield from self.run_everywhere("direct", "direct light on", samples=self.settings.texel_samples))
+
     def run_adaptive(self, kind: str, message: str, samples: int, threshold: float, cosine_samples: int = None,
                      **params):
         """run_everywhere of a pass of `kind` with `samples` rays per texel, adaptively

@@ -83,8 +83,7 @@ class IrradianceCacheMethod(Estimator):
     def estimate(self, job):
         s = job.settings
         if s.lighting == "direct":
-            job.plan(1)
-            return (yield from job.run_everywhere("direct", "direct light on", samples=s.texel_samples))
+            return (yield from job.run_direct_light())
         caches, bounces = [], {}
         try:
             if s.lighting == "ao":

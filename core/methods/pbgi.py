@@ -72,8 +72,7 @@ class PointBasedGI(Estimator):
     def estimate(self, job):
         s = job.settings
         if s.lighting == "direct":
-            job.plan(1)
-            return (yield from job.run_everywhere("direct", "direct light on", samples=s.texel_samples))
+            return (yield from job.run_direct_light())
         if s.lighting == "ao":
             job.plan(RENDER_PASSES)
             scene = yield from pbgi_scene(job)
