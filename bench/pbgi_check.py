@@ -3,10 +3,10 @@
     python -m gibake.bench.pbgi_check                       # cornell, 256², the scene's 3 bounces
     python -m gibake.bench.pbgi_check --resolution 128 --sweep max_solid_angle=0.3,0.1,0.03
 
-The pipeline is assembled from core functions as core.bake would (it does not know PBGI
-yet): texels and surfaces per target, contact probes, direct light per texel by
-core.direct (rays), then core.pbgi for the bounces.  Brute force runs through core.bake
-(`--method brute --lighting indirect`).
+Both run through core.bake (`--lighting indirect`, `--method pbgi` / `brute`); PBGI's
+internal settings (PbgiSettings fields beyond the schema's three: lattice, leaf size,
+cluster mode …) can be swept too.  bench/pbgi_bench.py is the benchmark `make bench`
+runs; this is the tool for tuning PBGI's own parameters.
 
 The reference is brute force's converged value: two brute-force bakes at --ref-samples
 with different seeds (cached in <out>/pbgi_reference/), whose mean is the reference and
@@ -61,71 +61,31 @@ def brute(geometry, targets, lights, resolution, samples, bounces, seed, threads
 
 
 def pbgi(geometry, targets, lights, resolution, bounces, direct_samples, threads, settings):
-    """(seconds, pixels, PbgiStats) of indirect light by PBGI, assembled from core."""
-    from gibake.core.contact import contact_probe_for
-    from gibake.core.direct import direct_light_pass
-    from gibake.core.pbgi import PbgiScene, targets_of
-    from gibake.core.texel_rays import contact_states, fill_passes
-    from gibake.core.texels import rasterize_texels, texel_surface
-    from gibake.core.tracer import Tracer
+    """(seconds, pixels, statistics) of indirect light by `--method pbgi` through core.bake,
+    with every field of `settings` (a core.pbgi.PbgiSettings, internal ones included) in
+    force: the schema's three from it, the rest by wrapping core.methods.pbgi's mapping."""
+    import dataclasses
 
-    start = time.perf_counter()
-    texel_sets, surfaces, probes, states = [], [], [], []
-    for index in targets:
-        kept = geometry.kept_local_triangles[index]
-        texels = rasterize_texels(np.asarray(geometry.instances[index].corner_uvs)[kept], resolution, resolution)
-        surface = texel_surface(texels, geometry, geometry.instance_triangle_ranges[index][0])
-        probe = contact_probe_for(geometry, index)
-        texel_sets.append(texels)
-        surfaces.append(surface)
-        probes.append(probe)
-        states.append(contact_states(probe, surface))
-    tracer = Tracer(geometry.vertices, geometry.triangles, threads)
+    from gibake.core.bake import BakeSettings, bake
+    from gibake.core.methods import pbgi as method
+
+    mapping = method.pbgi_settings
+
+    def with_all_fields(bake_settings):
+        return dataclasses.replace(mapping(bake_settings), **dataclasses.asdict(settings))
+
+    bake_settings = BakeSettings(lighting="indirect", method="pbgi", resolution=resolution, margin=0,
+                                 bounces=bounces, direct_samples=direct_samples, threads=threads,
+                                 max_solid_angle=settings.max_solid_angle,
+                                 raster_resolution=settings.raster_resolution, surfel_density=settings.surfel_density)
+    method.pbgi_settings = with_all_fields
     try:
-        passes = [direct_light_pass(tracer, s, lights.lights, lights.world, direct_samples, 0, stream=k,
-                                    contact_probe=probes[k]) for k, s in enumerate(surfaces)]
-        steps = fill_passes(tracer, passes)
-        while True:
-            try:
-                next(steps)
-            except StopIteration as done:
-                direct = done.value
-                break
-        t_direct = time.perf_counter()
-        scene = PbgiScene.build(geometry, targets_of(targets, [geometry.instances[i].corner_uvs for i in targets],
-                                                     [resolution] * len(targets), texel_sets),
-                                surfaces, settings, states, probes, threads=threads)
-        occluder_light = None
-        if len(scene.cloud.occluder_rows):
-            occluder_light = occluder_direct_light(tracer, geometry, scene, lights)
-        indirect = scene.indirect(scene.light_vector(direct, occluder_light), bounces)
+        start = time.perf_counter()
+        result = bake(geometry, targets, bake_settings, scene_lights=lights)
+        seconds = time.perf_counter() - start
     finally:
-        tracer.close()
-        for probe in probes:
-            if probe is not None:
-                probe.tracer.close()
-    seconds = time.perf_counter() - start
-    scene.stats.seconds["direct"] = t_direct - start
-    pixels = np.zeros((len(targets), resolution * resolution, 4), np.float32)
-    for k, values in enumerate(scene.split_rows(indirect)):
-        pixels[k, texel_sets[k].texel_index, :3] = values
-        pixels[k, texel_sets[k].texel_index, 3] = 1.0
-    return seconds, pixels.reshape(len(targets), resolution, resolution, 4), scene.stats
-
-
-def occluder_direct_light(tracer, geometry, scene, lights, samples=16):
-    """(m, 3) E/π of direct light at the occluder surfels (one-sided points)."""
-    from gibake.core.direct import irradiance_from_lights
-    from gibake.core.ray_offset import offset_ray_origin
-
-    positions, normals = scene.occluder_points()
-    origins = offset_ray_origin(positions, normals)
-    rng = np.random.default_rng(11)
-    total = np.zeros((len(positions), 3))
-    for _ in range(samples):
-        total += irradiance_from_lights(tracer, lights.lights, origins, normals.astype(np.float64),
-                                        normals.astype(np.float64), rng)
-    return (total / samples / math.pi).astype(np.float32)
+        method.pbgi_settings = mapping
+    return seconds, np.stack([lm.pixels for lm in result.lightmaps]), result.statistics["pbgi"]
 
 
 def reference(cache, key, make):
@@ -219,12 +179,11 @@ def main(argv=None):
         row = {"method": method, "settings": json.loads(values), "seconds": round(seconds, 3),
                **measure(pixels, ref, mask, noise)}
         if stats is not None:
-            row.update(surfels=stats.surfels, nodes=stats.nodes, receivers=stats.receivers,
-                       interpolated=stats.interpolated_texels, elements_per_receiver=round(
-                           stats.elements_seen / max(stats.receivers, 1), 1),
-                       cloud_mb=round(stats.cloud_bytes / 1e6, 1), tree_mb=round(stats.tree_bytes / 1e6, 1),
-                       record_mb=round(stats.record_bytes / 1e6, 1),
-                       parts={k: round(v, 3) for k, v in stats.seconds.items()})
+            row.update(surfels=stats["surfels"], nodes=stats["nodes"], receivers=stats["receivers"],
+                       interpolated=stats["interpolated_texels"], elements_per_receiver=stats["elements_per_receiver"],
+                       cloud_mb=round(stats["cloud_bytes"] / 1e6, 1), tree_mb=round(stats["tree_bytes"] / 1e6, 1),
+                       record_mb=round(stats["record_bytes"] / 1e6, 1),
+                       parts={k: round(v, 3) for k, v in stats["seconds"].items()})
         rows.append(row)
         print(json.dumps(row), flush=True)
     brute_row = rows[0]
