@@ -50,7 +50,8 @@ CURVES = {
         ("pbgi raster", "pbgi", {}, "raster_resolution", (6, 12)),
     ),
     "ao": (
-        ("brute", "brute", {}, "samples", (16, 64, 256)),
+        # 1024: PBGI's AO error lies below brute force's at 256 rays.
+        ("brute", "brute", {}, "samples", (16, 64, 256, 1024)),
         ("ic", "ic", {}, "record_rays", (256, 1024)),
         ("pbgi Ω", "pbgi", {}, "max_solid_angle", (0.3, 0.1, 0.03)),
         ("pbgi raster", "pbgi", {}, "raster_resolution", (6, 12)),
