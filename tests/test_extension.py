@@ -259,6 +259,34 @@ def test_irradiance_cache_settings_from_the_panel(registered):
     assert bpy.ops.gibake.remove_lightmaps() == {"FINISHED"}
 
 
+def test_point_based_gi_settings_from_the_panel(registered):
+    """The panel's PBGI sub-panel settings reach the bake, and the operator bakes with it:
+    indirect light off the boxes on the floor, AO in [0, 1]."""
+    from gibake.addon.settings import settings_from_panel
+
+    scene = build_scene()
+    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
+    scene.collection.objects.link(sun)
+    ui = scene.gibake
+    ui.lighting, ui.method = "INDIRECT", "PBGI"
+    ui.max_solid_angle, ui.raster_resolution, ui.surfel_density = 0.2, 6, 2.0
+    settings = settings_from_panel(scene)
+    assert (settings.method, settings.max_solid_angle, settings.raster_resolution, settings.surfel_density) == (
+        "pbgi", pytest.approx(0.2), 6, 2.0)
+    ui.use_scene_bounces, ui.bounces = False, 2
+    assert bpy.ops.gibake.bake() == {"FINISHED"}
+    pixels = np.empty(32 * 32 * 4, np.float32)
+    bpy.data.images["Floor_gibake_indirect"].pixels.foreach_get(pixels)
+    covered = pixels.reshape(-1, 4)[:, 3] == 1.0
+    assert np.all(np.isfinite(pixels)) and pixels.reshape(-1, 4)[covered, 0].mean() > 0.0
+    ui.lighting = "AO"
+    assert bpy.ops.gibake.bake() == {"FINISHED"}
+    bpy.data.images["Floor_gibake_ao"].pixels.foreach_get(pixels)
+    values = pixels.reshape(-1, 4)[pixels.reshape(-1, 4)[:, 3] == 1.0, 0]
+    assert 0.0 <= values.min() < values.max() <= 1.0
+    assert bpy.ops.gibake.remove_lightmaps() == {"FINISHED"}
+
+
 @pytest.mark.skipif(NODE_TREES_ALWAYS_USED, reason="from Blender 5.0 on every material renders through its nodes")
 @pytest.mark.parametrize("lighting", ["AO", "DIRECT"])
 def test_a_material_without_nodes_shows_its_viewport_colour_times_the_lightmap(registered, lighting):

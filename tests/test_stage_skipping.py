@@ -65,12 +65,13 @@ def test_ao_reads_no_materials_lights_or_textures(monkeypatch, tmp_path):
     """A scene whose every material, light and image would fail to read bakes AO."""
     import blend_builders
     from gibake.addon import export, export_lights
+    from gibake.addon.compat import use_nodes
     from gibake.addon.job import BakeJob
     from gibake.core.settings import BakeSettings
 
     blend_builders.box_on_floor_scene()
     material = bpy.data.materials.new("Textured")
-    material.use_nodes = True
+    use_nodes(material)
     image = material.node_tree.nodes.new("ShaderNodeTexImage")
     image.image = bpy.data.images.new("Missing", 4, 4)
     image.image.source, image.image.filepath = "FILE", str(tmp_path / "missing.png")
