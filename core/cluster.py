@@ -33,6 +33,9 @@ CONNECT_TIMEOUT_SECONDS = 4.0
 # Work items per task: about 10 ms to 0.2 s of tracing each, against Dask's few
 # milliseconds per task (docs/design_notes.md, Distributed bake).
 ITEMS_PER_TASK = 1
+# PBGI receiver chunks (core.pbgi.RECEIVERS_PER_ITEM receivers, a few to tens of
+# milliseconds each) per task: a tenth of a second or more of rendering per task.
+PBGI_ITEMS_PER_TASK = 8
 # Worker contexts kept per worker process: the bake (or float32 frame) running now and the
 # one before, whose last tasks may still be finishing.
 CONTEXTS_KEPT = 2
@@ -213,6 +216,10 @@ class ClusterBackend:
         job.done_work = start_work + work
         return [p.values for p in passes]
 
+    def pbgi_renderer(self):
+        """A core.pbgi.PbgiScene's `remote`: its renders as receiver-chunk tasks here."""
+        return PbgiRenderer(self)
+
     def _note_reruns(self, futures):
         """Count the tasks the scheduler ran more than once (their worker died)."""
         keys = {f.key for f in futures}
@@ -232,6 +239,63 @@ class ClusterBackend:
                 self.statistics.workers_lost.append(address)
         for address, threads in now.items():
             self.statistics.workers.setdefault(address, threads)
+
+
+class PbgiRenderer:
+    """Renders a PbgiScene's receivers on the cluster: the tree and the micro-buffer are
+    shipped once per scene, each render's receivers and radiance once per render, and
+    every task renders PBGI_ITEMS_PER_TASK of the scene's receiver chunks with the same
+    kernel as this machine (each receiver independent of the others: the same values).
+    The weights each receiver saw come back with its values, so the bounces re-read them
+    here."""
+
+    def __init__(self, backend: ClusterBackend):
+        self.backend = backend
+        self._fixed = None
+
+    def render(self, scene, points, fixed, per_render, items, outputs, should_stop):
+        """core.pbgi.PbgiScene._render's chunks (items: (start, stop) receiver ranges) on
+        the cluster, written into `outputs` (light, world, covered arrays); a generator
+        yielding the fraction done, returning each item's record triple in order."""
+        distributed = _distributed()
+        backend = self.backend
+        client = backend.session.client
+        if self._fixed is None:
+            self._fixed = backend._ship(fixed)
+        points_future, render_future = backend._ship(points), backend._ship(per_render)
+        futures = {}
+        for first in range(0, len(items), PBGI_ITEMS_PER_TASK):
+            chunk = items[first:first + PBGI_ITEMS_PER_TASK]
+            cost = sum(stop - start for start, stop in chunk)
+            key = f"gibake-pbgi-{backend._key}-{next(backend._number)}"
+            future = client.submit(render_receivers, self._fixed, points_future, render_future, chunk, key=key,
+                                   priority=cost, retries=2)
+            futures[future] = (first, chunk, cost)
+        results = [None] * len(items)
+        total = max(1.0, float(sum(cost for _, _, cost in futures.values())))
+        done = 0.0
+        remaining = set(futures)
+        statistics = backend.statistics
+        try:
+            for future, (values, worker, seconds) in distributed.as_completed(futures, with_results=True):
+                remaining.discard(future)
+                first, chunk, cost = futures[future]
+                for offset, ((start, stop), (record, rows)) in enumerate(zip(chunk, values)):
+                    results[first + offset] = record
+                    for out, part in zip(outputs, rows):
+                        out[start:stop] = part
+                statistics.tasks[worker] = statistics.tasks.get(worker, 0) + 1
+                statistics.task_seconds[worker] = statistics.task_seconds.get(worker, 0.0) + seconds
+                done += cost
+                yield done / total
+                if should_stop is not None and should_stop():
+                    raise BakeCancelled("bake cancelled")
+        finally:
+            if remaining:
+                client.cancel(list(remaining))
+            backend._note_reruns(list(futures))
+            backend._note_lost_workers()
+        return results
 
 
 # --- on the workers ---------------------------------------------------------------------
@@ -319,3 +383,27 @@ def run_items(payload, spec, indices, levels):
     except (ImportError, ValueError):
         worker = f"pid {os.getpid()}"
     return values, worker, time.perf_counter() - start, rays
+
+
+def render_receivers(fixed, points, per_render, chunk):
+    """A task: PBGI receiver ranges `chunk` ((start, stop) pairs) rendered on this worker;
+    returns ([(the weights it saw, (light, world, covered) rows) per range], this worker's
+    address, seconds)."""
+    import numpy as np
+
+    from .pbgi_raster import render_range
+
+    start_time = time.perf_counter()
+    count = len(points[0])
+    outputs = (np.zeros((count, 3)), np.zeros((count, 3)), np.zeros(count))
+    values = []
+    for start, stop in chunk:
+        record = render_range(start, stop, *points, *fixed, *per_render, *outputs)
+        values.append((record, tuple(out[start:stop].copy() for out in outputs)))
+    try:
+        from distributed import get_worker
+
+        worker = get_worker().address
+    except (ImportError, ValueError):
+        worker = f"pid {os.getpid()}"
+    return values, worker, time.perf_counter() - start_time

@@ -146,6 +146,9 @@ class PbgiScene:
         self.occluder_count = 0  # receivers [0, occluder_count) are occluder surfels
         self.target_surfaces = []  # per target: (TexelSurface, contact states or None, ContactProbe or None)
         self.progress = None  # callable(done receivers, receivers of this render), or None
+        # Renders elsewhere (core.cluster.PbgiRenderer: receiver chunks on a cluster's
+        # workers), or None for this machine's pool.
+        self.remote = None
         self.stats = PbgiStats(surfels=cloud.count, nodes=tree.node_count, receivers=receivers.count,
                                cloud_bytes=cloud.nbytes, tree_bytes=tree.nbytes)
 
@@ -442,16 +445,20 @@ class PbgiScene:
         table_size = int(round(math.sqrt(len(table) / 6))) if len(table) else 1
         nodes, surfels, polygons = kernel_arrays(tree)
         empty_colours = np.zeros((0, 1, 3), np.float32)
+        fixed = (nodes, surfels, polygons, tree.mode, buffer.resolution, buffer.face_offset, buffer.pixel_direction,
+                 buffer.pixel_weight, float(s.max_solid_angle), float(s.near_solid_angle), float(s.near_radii))
+        per_render = (float(ao_distance), colours if shade else empty_colours,
+                      surfel if shade else np.zeros((0, 3), np.float32), table, table_size, record)
+        points = (rec.positions, rec.normals, rec.geometric)
 
-        def item(start, stop):
-            return render_range(start, stop, rec.positions, rec.normals, rec.geometric, nodes, surfels, polygons,
-                                tree.mode, buffer.resolution, buffer.face_offset, buffer.pixel_direction,
-                                buffer.pixel_weight, float(s.max_solid_angle), float(s.near_solid_angle),
-                                float(s.near_radii), float(ao_distance), colours if shade else empty_colours,
-                                surfel if shade else np.zeros((0, 3), np.float32), table, table_size, record,
-                                light, world_e, covered)
+        if self.remote is not None:
+            results = yield from self.remote.render(self, points, fixed, per_render, self._items(r),
+                                                    (light, world_e, covered), should_stop)
+        else:
+            def item(start, stop):
+                return render_range(start, stop, *points, *fixed, *per_render, light, world_e, covered)
 
-        results = yield from self._map(item, r, should_stop)
+            results = yield from self._map(item, r, should_stop)
         self.stats.renders += 1
         if record:
             self._append_records(results)

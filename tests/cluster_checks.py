@@ -2,7 +2,7 @@
 (its own process: a LocalCluster's worker processes and the bpy module are kept out of the
 test runner, and the whole check has a timeout).
 
-    python tests/cluster_checks.py identical   # AO, full light by brute force and by the cache
+    python tests/cluster_checks.py identical   # AO, full light by brute force, the cache and PBGI
     python tests/cluster_checks.py killed      # a worker killed mid-bake
     python tests/cluster_checks.py cancel      # a stop request mid-bake
 
@@ -49,6 +49,9 @@ CASES = {
     "full-brute": {"lighting": "full", "resolution": 32, "samples": 16, "bounces": 2},
     "full-ic": {"lighting": "full", "method": "ic", "resolution": 32, "samples": 16, "record_rays": 64,
                 "bounces": 2},
+    # PBGI's renders run as receiver-chunk tasks; AO is renders only.
+    "ao-pbgi": {"lighting": "ao", "method": "pbgi", "resolution": 96},
+    "full-pbgi": {"lighting": "full", "method": "pbgi", "resolution": 32, "samples": 16, "bounces": 2},
 }
 
 

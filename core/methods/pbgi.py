@@ -136,6 +136,8 @@ def pbgi_scene(job):
         states = [contact_states(t.contact_probe, t.surface) for t in job.targets]
         scene = PbgiScene.build(job.geometry, targets, [t.surface for t in job.targets], pbgi_settings(job.settings),
                                 states, [t.contact_probe for t in job.targets], pool=job.pool)
+    if job.cluster is not None:
+        scene.remote = job.cluster.pbgi_renderer()
     job.check_stop()
     return scene
 
