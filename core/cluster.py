@@ -22,6 +22,7 @@ import pickle
 import threading
 import time
 import uuid
+from contextlib import closing
 from dataclasses import dataclass, field
 
 from .errors import BakeCancelled, BakeInputError
@@ -174,7 +175,6 @@ class ClusterBackend:
     def run_passes(self, job, specs, message, work):
         """As EstimateJob.run_passes, on the cluster: a generator yielding progress,
         returning the passes' values."""
-        distributed = _distributed()
         client = self.session.client
         self._ship_levels(job)
         passes = [make_pass(job, spec) for spec in specs]
@@ -188,33 +188,47 @@ class ClusterBackend:
                 future = client.submit(run_items, self._scene, spec, indices, list(self._levels), key=key,
                                        priority=cost, retries=2)
                 futures[future] = (number, indices, cost)
-        total = max(1.0, float(sum(cost for _, _, cost in futures.values())))
-        done = 0.0
         start_work = job.done_work
-        remaining = set(futures)
-        try:
-            for future, (values, worker, seconds, rays) in distributed.as_completed(futures, with_results=True):
-                remaining.discard(future)
-                number, indices, cost = futures[future]
+        # closing: a caller that stops taking steps (the operator's cancel) still cancels
+        # the tasks left, at once.
+        with closing(self._completed(futures, job.should_stop)) as finished:
+            for (number, indices, _), values, fraction in finished:
                 texel_pass = passes[number]
                 for index, value in zip(indices, values):
                     texel_pass.values[texel_pass.items[index]] = value
-                self.statistics.tasks[worker] = self.statistics.tasks.get(worker, 0) + 1
-                self.statistics.task_seconds[worker] = self.statistics.task_seconds.get(worker, 0.0) + seconds
-                self.statistics.rays += rays
-                self.rays += rays
-                done += cost
-                job.done_work = start_work + work * done / total
+                job.done_work = start_work + work * fraction
                 yield (job.done_work / job.total_work, message)
-                if job.should_stop is not None and job.should_stop():
+        job.done_work = start_work + work
+        return [p.values for p in passes]
+
+    def _completed(self, futures, should_stop):
+        """Yield (the task's entry in `futures`, its values, fraction of the cost done) as
+        tasks finish, counting each worker's tasks, seconds and rays; raises BakeCancelled
+        when should_stop() turns True after a task.  futures: {future: (…, cost)} of tasks
+        returning (values, worker, seconds, rays).  Whatever ends the run, the tasks left
+        are cancelled and reruns and lost workers noted."""
+        distributed = _distributed()
+        total = max(1.0, float(sum(entry[-1] for entry in futures.values())))
+        done = 0.0
+        remaining = set(futures)
+        statistics = self.statistics
+        try:
+            for future, (values, worker, seconds, rays) in distributed.as_completed(futures, with_results=True):
+                remaining.discard(future)
+                entry = futures[future]
+                statistics.tasks[worker] = statistics.tasks.get(worker, 0) + 1
+                statistics.task_seconds[worker] = statistics.task_seconds.get(worker, 0.0) + seconds
+                statistics.rays += rays
+                self.rays += rays
+                done += entry[-1]
+                yield entry, values, done / total
+                if should_stop is not None and should_stop():
                     raise BakeCancelled("bake cancelled")
         finally:
             if remaining:
-                client.cancel(list(remaining))
+                self.session.client.cancel(list(remaining))
             self._note_reruns(list(futures))
             self._note_lost_workers()
-        job.done_work = start_work + work
-        return [p.values for p in passes]
 
     def pbgi_renderer(self):
         """A core.pbgi.PbgiScene's `remote`: its renders as receiver-chunk tasks here."""
@@ -257,7 +271,6 @@ class PbgiRenderer:
         """core.pbgi.PbgiScene._render's chunks (items: (start, stop) receiver ranges) on
         the cluster, written into `outputs` (light, world, covered arrays); a generator
         yielding the fraction done, returning each item's record triple in order."""
-        distributed = _distributed()
         backend = self.backend
         client = backend.session.client
         if self._fixed is None:
@@ -272,29 +285,13 @@ class PbgiRenderer:
                                    priority=cost, retries=2)
             futures[future] = (first, chunk, cost)
         results = [None] * len(items)
-        total = max(1.0, float(sum(cost for _, _, cost in futures.values())))
-        done = 0.0
-        remaining = set(futures)
-        statistics = backend.statistics
-        try:
-            for future, (values, worker, seconds) in distributed.as_completed(futures, with_results=True):
-                remaining.discard(future)
-                first, chunk, cost = futures[future]
+        with closing(backend._completed(futures, should_stop)) as finished:
+            for (first, chunk, _), values, fraction in finished:
                 for offset, ((start, stop), (record, rows)) in enumerate(zip(chunk, values)):
                     results[first + offset] = record
                     for out, part in zip(outputs, rows):
                         out[start:stop] = part
-                statistics.tasks[worker] = statistics.tasks.get(worker, 0) + 1
-                statistics.task_seconds[worker] = statistics.task_seconds.get(worker, 0.0) + seconds
-                done += cost
-                yield done / total
-                if should_stop is not None and should_stop():
-                    raise BakeCancelled("bake cancelled")
-        finally:
-            if remaining:
-                client.cancel(list(remaining))
-            backend._note_reruns(list(futures))
-            backend._note_lost_workers()
+                yield fraction
         return results
 
 
@@ -376,19 +373,13 @@ def run_items(payload, spec, indices, levels):
     rays_before = sum(t.rays_traced_by_this_thread() for t in tracers)
     values = [texel_pass.bake_item(index) for index in indices]
     rays = sum(t.rays_traced_by_this_thread() for t in tracers) - rays_before
-    try:
-        from distributed import get_worker
-
-        worker = get_worker().address
-    except (ImportError, ValueError):
-        worker = f"pid {os.getpid()}"
-    return values, worker, time.perf_counter() - start, rays
+    return values, _worker_address(), time.perf_counter() - start, rays
 
 
 def render_receivers(fixed, points, per_render, chunk):
     """A task: PBGI receiver ranges `chunk` ((start, stop) pairs) rendered on this worker;
     returns ([(the weights it saw, (light, world, covered) rows) per range], this worker's
-    address, seconds)."""
+    address, seconds, rays traced: none)."""
     import numpy as np
 
     from .pbgi_raster import render_range
@@ -400,10 +391,14 @@ def render_receivers(fixed, points, per_render, chunk):
     for start, stop in chunk:
         record = render_range(start, stop, *points, *fixed, *per_render, *outputs)
         values.append((record, tuple(out[start:stop].copy() for out in outputs)))
+    return values, _worker_address(), time.perf_counter() - start_time, 0
+
+
+def _worker_address():
+    """This Dask worker's address (a process id outside a worker)."""
     try:
         from distributed import get_worker
 
-        worker = get_worker().address
+        return get_worker().address
     except (ImportError, ValueError):
-        worker = f"pid {os.getpid()}"
-    return values, worker, time.perf_counter() - start_time
+        return f"pid {os.getpid()}"
