@@ -63,28 +63,29 @@ TARGET_BRUTE_SAMPLES = 256
 log = common.Logger("pbgi_bench")
 
 
-def export(resolution):
-    """(geometry, target indices, SceneLights, names) of the bench scene."""
+def export(resolution, scene=SCENE, bounces=BOUNCES):
+    """(geometry, target indices, SceneLights, names) of gi_bench's scene `scene`."""
     import bpy
 
     from gibake.addon.job import BakeJob
     from gibake.core.settings import BakeSettings
 
     work = tempfile.mkdtemp()
-    path, names = gi_bench.build_scene(SCENE, work, resolution, bounces=BOUNCES)
+    path, names = gi_bench.build_scene(scene, work, resolution, bounces=bounces)
     common.open_blend(path)
     job = BakeJob(bpy.context, BakeSettings(lighting="indirect", resolution=resolution, margin=0), names,
                   common.UV_MAP)
     return job.geometry, job.target_indices, job.scene_lights, names
 
 
-def bake_once(scene, lighting, method, resolution, threads, seed=0, **values):
-    """(seconds, (texels, 3) float32 values of every covered texel, statistics)."""
+def bake_once(scene, lighting, method, resolution, threads, seed=0, bounces=BOUNCES, **values):
+    """(seconds, (objects, res, res, 4) float32 pixels, statistics) of one bake of an
+    exported scene (export) through core.bake."""
     from gibake.core.bake import bake
     from gibake.core.settings import BakeSettings
 
     geometry, targets, lights, _ = scene
-    settings = BakeSettings(lighting=lighting, method=method, resolution=resolution, margin=0, bounces=BOUNCES,
+    settings = BakeSettings(lighting=lighting, method=method, resolution=resolution, margin=0, bounces=bounces,
                             ao_distance=AO_DISTANCE, seed=seed, threads=threads, **values)
     start = time.perf_counter()
     result = bake(geometry, targets, settings, scene_lights=lights)
@@ -93,20 +94,24 @@ def bake_once(scene, lighting, method, resolution, threads, seed=0, **values):
     return seconds, pixels, result.statistics
 
 
-def reference(scene, lighting, resolution, samples, threads, cache_dir):
-    """(mean, noise variance of the mean, mask) of two brute-force bakes, cached."""
+def reference(scene, lighting, resolution, samples, threads, cache_dir, name=SCENE, bounces=BOUNCES):
+    """(mean, noise variance of the mean, mask) of two brute-force bakes of the exported
+    scene `name`, cached under a key of its geometry, UVs and the settings."""
     geometry = scene[0]
-    h = hashlib.sha256(json.dumps([SCENE, lighting, resolution, BOUNCES, AO_DISTANCE, samples,
+    h = hashlib.sha256(json.dumps([name, lighting, resolution, bounces, AO_DISTANCE, samples,
                                    REFERENCE_SEEDS]).encode())
     for array in (geometry.vertices, geometry.triangles, geometry.triangle_albedo):
         h.update(np.ascontiguousarray(array).tobytes())
-    path = os.path.join(cache_dir, f"{lighting}_{resolution}_{h.hexdigest()[:16]}.npz")
+    for inst in geometry.instances:
+        if inst.corner_uvs is not None:
+            h.update(np.ascontiguousarray(inst.corner_uvs).tobytes())
+    path = os.path.join(cache_dir, f"{name}_{lighting}_{resolution}_{h.hexdigest()[:16]}.npz")
     if os.path.exists(path):
         data = np.load(path)
         a, b = data["a"], data["b"]
     else:
-        log(f"reference: brute force at 2 × {samples} rays ({lighting}, {resolution}²)")
-        a, b = (bake_once(scene, lighting, "brute", resolution, threads, seed=s, samples=samples)[1]
+        log(f"reference: brute force at 2 × {samples} rays ({name}, {lighting}, {resolution}², {bounces} bounces)")
+        a, b = (bake_once(scene, lighting, "brute", resolution, threads, seed=s, bounces=bounces, samples=samples)[1]
                 for s in REFERENCE_SEEDS)
         os.makedirs(cache_dir, exist_ok=True)
         np.savez_compressed(path, a=a, b=b)

@@ -18,55 +18,23 @@ the whole bake from the exported scene (texels, direct light, bounces), the best
 """
 
 import argparse
-import hashlib
 import json
 import math
 import os
 import resource
-import tempfile
-import time
 
-import numpy as np
-
-from gibake.bench import common, gi_bench
+from gibake.bench import common, gi_bench, pbgi_bench
 
 DEFAULT_DIRECT_SAMPLES = 32
 
 
-def export(scene, resolution):
-    """(geometry, target indices, SceneLights, target names) of a bench scene."""
-    import bpy
-
-    from gibake.addon.job import BakeJob
-    from gibake.core.bake import BakeSettings
-
-    work = tempfile.mkdtemp()
-    path, names = gi_bench.build_scene(scene, work, resolution)
-    common.open_blend(path)
-    job = BakeJob(bpy.context, BakeSettings(lighting="indirect", resolution=resolution, margin=0), names,
-                  common.UV_MAP)
-    bounces = int(bpy.context.scene.cycles.diffuse_bounces)
-    return job.geometry, job.target_indices, job.scene_lights, names, bounces
-
-
-def brute(geometry, targets, lights, resolution, samples, bounces, seed, threads):
-    """(seconds, (objects, res, res, 4) pixels) of brute force's indirect light."""
-    from gibake.core.bake import BakeSettings, bake
-
-    settings = BakeSettings(lighting="indirect", method="brute", resolution=resolution, margin=0, samples=samples,
-                            bounces=bounces, seed=seed, threads=threads)
-    start = time.perf_counter()
-    result = bake(geometry, targets, settings, scene_lights=lights)
-    return time.perf_counter() - start, np.stack([lm.pixels for lm in result.lightmaps])
-
-
-def pbgi(geometry, targets, lights, resolution, bounces, direct_samples, threads, settings):
-    """(seconds, pixels, statistics) of indirect light by `--method pbgi` through core.bake,
-    with every field of `settings` (a core.pbgi.PbgiSettings, internal ones included) in
-    force: the schema's three from it, the rest by wrapping core.methods.pbgi's mapping."""
+def pbgi(scene, resolution, bounces, direct_samples, threads, settings):
+    """(seconds, pixels, statistics) of indirect light by `--method pbgi` on an exported
+    scene (bench.pbgi_bench.export), with every field of `settings` (a
+    core.pbgi.PbgiSettings, internal ones included) in force: the schema's three from it,
+    the rest by wrapping core.methods.pbgi's mapping."""
     import dataclasses
 
-    from gibake.core.bake import BakeSettings, bake
     from gibake.core.methods import pbgi as method
 
     mapping = method.pbgi_settings
@@ -74,46 +42,21 @@ def pbgi(geometry, targets, lights, resolution, bounces, direct_samples, threads
     def with_all_fields(bake_settings):
         return dataclasses.replace(mapping(bake_settings), **dataclasses.asdict(settings))
 
-    bake_settings = BakeSettings(lighting="indirect", method="pbgi", resolution=resolution, margin=0,
-                                 bounces=bounces, direct_samples=direct_samples, threads=threads,
-                                 max_solid_angle=settings.max_solid_angle,
-                                 raster_resolution=settings.raster_resolution, surfel_density=settings.surfel_density)
     method.pbgi_settings = with_all_fields
     try:
-        start = time.perf_counter()
-        result = bake(geometry, targets, bake_settings, scene_lights=lights)
-        seconds = time.perf_counter() - start
+        seconds, pixels, statistics = pbgi_bench.bake_once(
+            scene, "indirect", "pbgi", resolution, threads, bounces=bounces, direct_samples=direct_samples,
+            max_solid_angle=settings.max_solid_angle, raster_resolution=settings.raster_resolution,
+            surfel_density=settings.surfel_density)
     finally:
         method.pbgi_settings = mapping
-    return seconds, np.stack([lm.pixels for lm in result.lightmaps]), result.statistics["pbgi"]
+    return seconds, pixels, statistics["pbgi"]
 
 
-def reference(cache, key, make):
-    path = os.path.join(cache, f"{key}.npz")
-    if os.path.exists(path):
-        data = np.load(path)
-        return data["a"], data["b"]
-    a, b = make()
-    os.makedirs(cache, exist_ok=True)
-    np.savez_compressed(path, a=a, b=b)
-    return a, b
-
-
-def scene_key(name, geometry, resolution, bounces, samples):
-    h = hashlib.sha256(json.dumps([name, resolution, bounces, samples]).encode())
-    for array in (geometry.vertices, geometry.triangles, geometry.triangle_albedo):
-        h.update(np.ascontiguousarray(array).tobytes())
-    for inst in geometry.instances:
-        if inst.corner_uvs is not None:
-            h.update(np.ascontiguousarray(inst.corner_uvs).tobytes())
-    return h.hexdigest()[:16]
-
-
-def measure(pixels, ref, mask, noise):
-    d = pixels[..., :3][mask] - ref[..., :3][mask]
-    mse = float(np.mean(d ** 2))
-    return {"rmse": math.sqrt(max(mse - noise, 0.0)), "raw_rmse": math.sqrt(mse),
-            "bias": float(d.sum() / ref[..., :3][mask].sum())}
+def brute(scene, resolution, samples, bounces, seed, threads):
+    """(seconds, pixels) of brute force's indirect light."""
+    return pbgi_bench.bake_once(scene, "indirect", "brute", resolution, threads, seed=seed, bounces=bounces,
+                                samples=samples)[:2]
 
 
 def parse_sweep(text):
@@ -140,22 +83,19 @@ def main(argv=None):
     from gibake.core.pbgi import PbgiSettings
 
     res = args.resolution
-    geometry, targets, lights, names, scene_bounces = export(args.scene, res)
-    bounces = scene_bounces if args.bounces is None else args.bounces
+    bounces = gi_bench.BOUNCES if args.bounces is None else args.bounces
+    scene = pbgi_bench.export(res, args.scene, bounces)
+    targets = scene[1]
     fixed = {}
     for text in args.set:
         name, (value,) = parse_sweep(text)
         fixed[name] = value
     log = common.Logger("pbgi_check")
     log(f"{args.scene} {res}², {bounces} bounces, {sum(1 for _ in targets)} targets")
-    brute(geometry, targets, lights, 16, 1, 1, 0, args.threads)  # warm-up: imports, Numba caches
-    pbgi(geometry, targets, lights, 16, 1, 1, args.threads, PbgiSettings(**fixed))
-    key = scene_key(args.scene, geometry, res, bounces, args.ref_samples)
-    a, b = reference(os.path.join(args.out, "pbgi_reference"), key, lambda: tuple(
-        brute(geometry, targets, lights, res, args.ref_samples, bounces, seed, args.threads)[1] for seed in (7101, 7102)))
-    mask = a[..., 3] == 1
-    ref = 0.5 * (a + b)
-    noise = float(np.mean((a[..., :3][mask] - b[..., :3][mask]) ** 2) / 4)
+    brute(scene, 16, 1, 1, 0, args.threads)  # warm-up: imports, Numba caches
+    pbgi(scene, 16, 1, 1, args.threads, PbgiSettings(**fixed))
+    ref, noise, mask = pbgi_bench.reference(scene, "indirect", res, args.ref_samples, args.threads,
+                                            os.path.join(args.out, "pbgi_reference"), args.scene, bounces)
     log(f"reference noise RMSE {math.sqrt(noise):.5f}; brute force at {args.ref_samples} rays: "
         f"{math.sqrt(2 * noise):.5f}")
     runs = [("pbgi", dict(fixed))]
@@ -165,19 +105,19 @@ def main(argv=None):
     rows = []
     best = {}
     for repeat in range(max(1, args.repeats)):
-        seconds, pixels = brute(geometry, targets, lights, res, args.samples, bounces, 0, args.threads)
+        seconds, pixels = brute(scene, res, args.samples, bounces, 0, args.threads)
         best.setdefault(("brute", "{}"), (seconds, pixels, None))
         if seconds < best[("brute", "{}")][0]:
             best[("brute", "{}")] = (seconds, pixels, None)
         for method, values in runs:
             run_key = (method, json.dumps(values, sort_keys=True))
-            seconds, pixels, stats = pbgi(geometry, targets, lights, res, bounces, args.direct_samples, args.threads,
+            seconds, pixels, stats = pbgi(scene, res, bounces, args.direct_samples, args.threads,
                                           PbgiSettings(**values))
             if run_key not in best or seconds < best[run_key][0]:
                 best[run_key] = (seconds, pixels, stats)
     for (method, values), (seconds, pixels, stats) in best.items():
         row = {"method": method, "settings": json.loads(values), "seconds": round(seconds, 3),
-               **measure(pixels, ref, mask, noise)}
+               **pbgi_bench.measure(pixels, ref, noise, mask, "indirect")}
         if stats is not None:
             row.update(surfels=stats["surfels"], nodes=stats["nodes"], receivers=stats["receivers"],
                        interpolated=stats["interpolated_texels"], elements_per_receiver=stats["elements_per_receiver"],
