@@ -110,10 +110,12 @@ class IrradianceCacheMethod(Estimator):
             merged["bounces"] = total.get("bounces", part.get("bounces"))
         return merged
 
-    def _placed_cache(self, job, order, hit_light=None, work=0):
+    def _placed_cache(self, job, order, hit_light=None, work=0, with_hemisphere=False):
         """Target `order`'s cache with its records placed (steps); hit_light: the
         core.gather.HitLight with the direct light as level 0, or None for AO.  work:
-        the texel-passes placement counts for in the progress."""
+        the texel-passes placement counts for in the progress.  with_hemisphere: the
+        strata also find the world's, emitters' and area lights' share of the direct light
+        (full light whose records interpolate it: `shared` in _gathered)."""
         from ..images import safe_file_stem, write_image
         from ..irradiance_cache import TexelIrradianceCache, record_debug_image
         from ..random_streams import irradiance_cache_stream
@@ -124,7 +126,7 @@ class IrradianceCacheMethod(Estimator):
                                          cache_settings(s), s.seed, irradiance_cache_stream(order),
                                          target.contact_probe)
         steps = cache.place_records_steps(hit_light, depth=max(0, int(s.bounces) - 1), ao_distance=s.ao_distance,
-                                          with_hemisphere=s.lighting == "full")
+                                          with_hemisphere=with_hemisphere)
         yield from job.follow(steps, f"placing records on {target.lightmap.name}", work)
         if s.debug_records:
             with job.timer.part("write"):
@@ -188,7 +190,7 @@ class IrradianceCacheMethod(Estimator):
             levels.add(light)
             if not caches:
                 for order, target in enumerate(job.targets):
-                    cache = yield from self._placed_cache(job, order, levels.hit_light)
+                    cache = yield from self._placed_cache(job, order, levels.hit_light, with_hemisphere=shared)
                     caches.append((target.lightmap.name, cache))
             if with_pbgi:
                 # Objects without a lightmap keep their direct light: only records gather.
