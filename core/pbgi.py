@@ -262,9 +262,7 @@ class PbgiScene:
         surfel covers, as steps yielding the fraction done.  The first call renders
         (refining the lattice, and keeping the weights when they fit and no world is asked
         for); later ones re-read."""
-        radiance = self.cloud.radiance(self.surfel_light(light), with_emission)
-        colours = node_radiance(self.tree, radiance)
-        surfel = tree_surfel_radiance(self.tree, radiance)
+        colours, surfel = self._radiance(light, with_emission)
         if self.records is not None and world is None:
             values = yield from self._reread(colours, surfel, should_stop)
         else:
@@ -308,9 +306,7 @@ class PbgiScene:
         geometric = normals if geometric is None else np.ascontiguousarray(geometric, np.float32)
         points = Receivers(positions, normals, geometric, np.zeros(len(positions), np.int64),
                            np.ones(len(positions), np.float32))
-        radiance = self.cloud.radiance(self.surfel_light(light), with_emission)
-        values = yield from self._render(points, node_radiance(self.tree, radiance),
-                                         tree_surfel_radiance(self.tree, radiance), world, should_stop)
+        values = yield from self._render(points, *self._radiance(light, with_emission), world, should_stop)
         return values.astype(np.float32)
 
     def texel_irradiance_steps(self, number, texels, light, with_emission=False, world=None, should_stop=None):
@@ -323,9 +319,7 @@ class PbgiScene:
         wanted = np.zeros(len(surface.positions), bool)
         wanted[texels] = True
         points, _ = texel_receivers(surface, 0, states, probe, self.settings.edge_points, wanted)
-        radiance = self.cloud.radiance(self.surfel_light(light), with_emission)
-        values = yield from self._render(points, node_radiance(self.tree, radiance),
-                                         tree_surfel_radiance(self.tree, radiance), world, should_stop)
+        values = yield from self._render(points, *self._radiance(light, with_emission), world, should_stop)
         out = np.zeros((len(surface.positions), 3))
         np.add.at(out, points.row, values * points.weight[:, None])
         return out[texels].astype(np.float32)
@@ -398,6 +392,12 @@ class PbgiScene:
         self.stats.receivers = self.receivers.count
         yield 1.0
         return values
+
+    def _radiance(self, light, with_emission):
+        """(node colours, surfel radiance in tree order) of surfels radiating albedo ×
+        light[row] (+ their emission): what a render or a re-read shades with."""
+        radiance = self.cloud.radiance(self.surfel_light(light), with_emission)
+        return node_radiance(self.tree, radiance), tree_surfel_radiance(self.tree, radiance)
 
     def _rows(self, values):
         """Per-receiver (r, c) values → (rows, c) float32 by the receivers' weights, then
