@@ -205,11 +205,7 @@ def _deposit(p, f, box, clamped, layer, taken):
         if not clamped[p]:
             taken[p] += f
             return f
-    share = min(f, 1.0 - taken[p])
-    if share <= 0.0:
-        return 0.0
-    taken[p] += share
-    return share
+    return _take_clamped(p, f, taken)
 
 
 @njit(inline="always")
@@ -218,6 +214,13 @@ def _deposit_exact(p, f, clamped, taken):
     surfaces, so they never need a layer's sum, and one in front of another surface (a box
     wall before the floor it stands on, at the same depth) must hide it."""
     clamped[p] = True
+    return _take_clamped(p, f, taken)
+
+
+@njit(inline="always")
+def _take_clamped(p, f, taken):
+    """Pixel p's share of coverage f once what nearer elements took is out (at most what
+    is left of it); returns the share taken."""
     share = min(f, 1.0 - taken[p])
     if share <= 0.0:
         return 0.0
