@@ -32,15 +32,19 @@ def pip_download_command(filename: str, dest: str) -> list:
     """A `pip download` that fetches exactly this wheel: its Python, ABI and platform
     tags are read off the file name, so any Python can build every platform's zip."""
     dist, version, python_tag, abi_tag, platforms = wheel_tags(filename)
-    if python_tag.startswith("cp") and python_tag[2:].isdigit():
+    if python_tag.startswith("cp") and python_tag[2:].isdigit() and abi_tag == "abi3":
+        # CPython's stable ABI: one build for the tagged version and every later one, which
+        # pip selects for the oldest Python the zips serve.
+        python_version = "3.11"
+    elif python_tag.startswith("cp") and python_tag[2:].isdigit():
         digits = python_tag[2:]
         python_version = f"{digits[0]}.{digits[1:]}"
-    elif python_tag == "py3" and abi_tag == "none":
-        # One wheel for every Python 3 (pure Python, or a library loaded through cffi/ctypes):
-        # any Python 3 version selects it.
+    elif "py3" in python_tag.split(".") and abi_tag == "none":
+        # One wheel for every Python 3 (pure Python, or a library loaded through cffi/ctypes;
+        # `py2.py3` for some pure ones): any Python 3 version selects it.
         python_version = "3.11"
     else:
-        raise ValueError(f"{filename}: only CPython or py3-none wheels are expected, not {python_tag}-{abi_tag}")
+        raise ValueError(f"{filename}: only CPython, abi3 or py3-none wheels are expected, not {python_tag}-{abi_tag}")
     args = [sys.executable, "-m", "pip", "download", "--disable-pip-version-check", "-q", "--no-deps",
             "--only-binary=:all:", "--implementation", "cp", "--python-version", python_version,
             "--abi", abi_tag, "-d", dest, f"{dist}=={version}"]
