@@ -46,8 +46,8 @@ def _distributed():
     try:
         import distributed
     except ImportError:
-        raise BakeInputError("a distributed bake needs the 'distributed' package (it comes with `make setup`; "
-                             "in Blender's Python: pip install distributed)") from None
+        raise BakeInputError("a distributed bake needs the 'distributed' package (it comes with `make setup` "
+                             "and with the extension's wheels)") from None
     return distributed
 
 
@@ -89,12 +89,27 @@ def connect(address: str) -> ClusterSession:
 
         cluster = distributed.LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
                                            dashboard_address=None, silence_logs=logging.ERROR)
-        return ClusterSession(address, distributed.Client(cluster), cluster)
+        return _with_package_on_workers(ClusterSession(address, distributed.Client(cluster), cluster))
     try:
         client = distributed.Client(address, timeout=f"{CONNECT_TIMEOUT_SECONDS}s")
     except (OSError, TimeoutError, ValueError) as exc:
         raise BakeInputError(f"cannot reach the cluster scheduler at {address}: {exc}") from None
-    return ClusterSession(address, client)
+    return _with_package_on_workers(ClusterSession(address, client))
+
+
+def _with_package_on_workers(session: ClusterSession) -> ClusterSession:
+    """The session, once the scheduler and every worker (and every one that joins later)
+    can import this package under its name here (core.worker_package: in Blender it is
+    `bl_ext.<repository>.gibake`)."""
+    from .worker_package import PACKAGE_NAME, package_plugins
+
+    try:
+        for plugin in package_plugins():
+            session.client.register_plugin(plugin, name=f"gibake-package-{PACKAGE_NAME}")
+    except ImportError as exc:
+        session.close()
+        raise BakeInputError(f"cluster '{session.address}': {exc}") from None
+    return session
 
 
 @dataclass
