@@ -18,7 +18,8 @@ that makes the client's module name importable there, from the first of:
 
 The package is loaded from that folder under the client's name, with empty parent
 packages for `bl_ext` and the repository, so the worker's modules carry the client's
-names and whatever they return unpickles on the client.  A process with none of the three
+names and whatever they return unpickles on the client.  In the third case the files are
+loaded under a name other than their own, so numba caches their kernels elsewhere.  A process with none of the three
 fails the plugin's set-up, which the client reports as one clear error.
 
 The plugins' classes and the function they call are defined inside `package_plugins` and
@@ -61,6 +62,16 @@ def package_plugins(name: str = PACKAGE_NAME, directory: str = PACKAGE_DIR):
         if source is None and name != "gibake" and findable("gibake"):
             locations = importlib.util.find_spec("gibake").submodule_search_locations
             source = list(locations)[0] if locations else None
+            # numba's cached kernels name the module they were compiled in, and the cache
+            # sits beside the source: files loaded under a second name get a cache of their
+            # own, or each name would find kernels that import the other.
+            import tempfile
+
+            cache = os.path.join(tempfile.gettempdir(), f"gibake-numba-{name}")
+            if "numba" in sys.modules:
+                sys.modules["numba"].config.CACHE_DIR = cache
+            else:
+                os.environ["NUMBA_CACHE_DIR"] = cache
         if source is None:
             raise ImportError(f"{os.uname().nodename} pid {os.getpid()} cannot import gibake (as '{name}'): "
                               f"start the scheduler and workers from the project's environment (`make scheduler`, "

@@ -35,6 +35,7 @@ WORKER = textwrap.dedent('''
     again = pickle.loads(pickle.dumps(cluster.run_items))
     print(json.dumps({"file": package.__file__, "module": cluster.run_items.__module__,
                       "same_function": again is cluster.run_items, "gibake_imported": "gibake" in sys.modules,
+                      "numba_cache": __import__("numba").config.CACHE_DIR,
                       "parent_path": getattr(sys.modules.get(plugin.name.rpartition(".")[0]), "__path__", None)}))
 ''')
 
@@ -59,13 +60,16 @@ def test_a_farm_worker_loads_its_own_gibake_under_the_clients_name():
     found = on_worker("bl_ext.farm.gibake", "/nonexistent/gibake", keep_gibake=True)
     assert found["module"] == "bl_ext.farm.gibake.core.cluster" and found["same_function"], found
     assert os.path.realpath(found["file"]) == os.path.join(ROOT, "__init__.py"), found
-    # Loaded afresh under that name, not an alias of the worker's `gibake` modules.
+    # Loaded afresh under that name, not an alias of the worker's `gibake` modules, and
+    # with numba's cache away from the checkout's, whose kernels name `gibake` modules.
     assert not found["gibake_imported"] and found["parent_path"] == [], found
+    assert found["numba_cache"].endswith("gibake-numba-bl_ext.farm.gibake"), found
 
 
 def test_a_local_worker_loads_the_clients_folder():
     found = on_worker("bl_ext.user_default.gibake", ROOT, keep_gibake=False)
     assert found["file"] == os.path.join(ROOT, "__init__.py") and found["same_function"], found
+    assert not found["numba_cache"], found  # the client's folder under the client's name: its cache beside it
 
 
 def test_a_worker_without_the_package_is_one_clear_error():
