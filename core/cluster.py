@@ -11,6 +11,14 @@ local bake's, bit for bit, whichever worker runs an item; a task lost with its w
 run again by Dask and gives the same values.  The lightmap levels that gather passes read
 are shipped once per bounce.
 
+The irradiance cache's records (core.irradiance_cache) run here as record-chunk tasks
+(CacheStrata): a placement iteration's chunks are traced, prepared and shaded on the
+workers, which keep the strata they made; each bounce's re-shading and the records'
+irradiance and gradients run as tasks on the worker holding the chunks (any other worker
+makes them again from the same chunk and streams: the same values).  Only what the
+choice of the next records needs comes back: radii per record, then per bounce each
+record's irradiance and gradients.
+
 The distributed engine is Dask's (`distributed`): a scheduler and workers started with
 `dask scheduler` / `dask worker`, or `local:N` for a LocalCluster of N worker processes.
 It is imported only for a distributed bake.
@@ -37,6 +45,10 @@ ITEMS_PER_TASK = 1
 # PBGI receiver chunks (core.pbgi.RECEIVERS_PER_ITEM receivers, a few to tens of
 # milliseconds each) per task: a tenth of a second or more of rendering per task.
 PBGI_ITEMS_PER_TASK = 8
+# Record chunks (core.irradiance_cache.CHUNK_STRATA strata each, tens of milliseconds of
+# tracing and shading) per task, at most: fewer when an iteration has too few chunks to
+# give every worker two tasks.
+CHUNKS_PER_TASK = 4
 # Worker contexts kept per worker process: the bake (or float32 frame) running now and the
 # one before, whose last tasks may still be finishing.
 CONTEXTS_KEPT = 2
@@ -117,19 +129,23 @@ class ClusterStatistics:
     address: str = ""
     workers: dict = field(default_factory=dict)
     tasks: dict = field(default_factory=dict)
+    task_kinds: dict = field(default_factory=dict)
     task_seconds: dict = field(default_factory=dict)
     shipped_bytes: int = 0
+    returned_bytes: int = 0
     ship_seconds: float = 0.0
     workers_lost: list = field(default_factory=list)
     tasks_rerun: int = 0
+    strata_rederived: int = 0
     rays: int = 0
 
     def as_report(self) -> dict:
-        return {"address": self.address, "workers": self.workers, "tasks": self.tasks,
+        return {"address": self.address, "workers": self.workers, "tasks": self.tasks, "task_kinds": self.task_kinds,
                 "task_seconds": {k: round(v, 6) for k, v in self.task_seconds.items()},
-                "shipped_bytes": int(self.shipped_bytes), "ship_seconds": round(self.ship_seconds, 6),
+                "shipped_bytes": int(self.shipped_bytes), "returned_bytes": int(self.returned_bytes),
+                "ship_seconds": round(self.ship_seconds, 6),
                 "workers_lost": sorted(self.workers_lost), "tasks_rerun": int(self.tasks_rerun),
-                "rays": int(self.rays)}
+                "strata_rederived": int(self.strata_rederived), "rays": int(self.rays)}
 
 
 class ClusterBackend:
@@ -144,6 +160,7 @@ class ClusterBackend:
         self.statistics = statistics
         self._scene = None
         self._levels = []
+        self._strata = []
         self._number = itertools.count()
         self.rays = 0  # traced by the workers for this bake (or frame)
         statistics.address = session.address
@@ -161,7 +178,7 @@ class ClusterBackend:
 
     def _ship(self, data):
         start = time.perf_counter()
-        self.statistics.shipped_bytes += len(pickle.dumps(data, protocol=pickle.HIGHEST_PROTOCOL))
+        self.statistics.shipped_bytes += pickled_bytes(data)
         future = self.session.client.scatter(data, broadcast=True, hash=False)
         self.statistics.ship_seconds += time.perf_counter() - start
         return future
@@ -217,8 +234,11 @@ class ClusterBackend:
                 remaining.discard(future)
                 entry = futures[future]
                 statistics.tasks[worker] = statistics.tasks.get(worker, 0) + 1
+                kinds = statistics.task_kinds.setdefault(_task_kind(future.key), {})
+                kinds[worker] = kinds.get(worker, 0) + 1
                 statistics.task_seconds[worker] = statistics.task_seconds.get(worker, 0.0) + seconds
                 statistics.rays += rays
+                statistics.returned_bytes += pickled_bytes(values)
                 self.rays += rays
                 done += entry[-1]
                 yield entry, values, done / total
@@ -229,6 +249,21 @@ class ClusterBackend:
                 self.session.client.cancel(list(remaining))
             self._note_reruns(list(futures))
             self._note_lost_workers()
+
+    def cache_strata(self, job, order):
+        """A core.irradiance_cache.TexelIrradianceCache's `remote` for target `order`: its
+        record chunks as tasks here."""
+        strata = CacheStrata(self, job, order)
+        self._strata.append(strata)
+        return strata
+
+    def release_cache_strata(self):
+        """Free the strata the workers keep for this bake (or frame)."""
+        self._strata = []
+        try:
+            self.session.client.run(_free_strata, self._key)
+        except Exception:  # noqa: BLE001 - a worker gone with its memory; the bake's result stands
+            pass
 
     def pbgi_renderer(self):
         """A core.pbgi.PbgiScene's `remote`: its renders as receiver-chunk tasks here."""
@@ -253,6 +288,89 @@ class ClusterBackend:
                 self.statistics.workers_lost.append(address)
         for address, threads in now.items():
             self.statistics.workers.setdefault(address, threads)
+
+
+def _task_kind(key) -> str:
+    """What a task of this backend does, from its key: 'ic' (cache records), 'pbgi'
+    (receiver chunks) or 'texels' (texel passes' work items)."""
+    part = str(key).split("-")[1:2]
+    return part[0] if part and part[0] in ("ic", "pbgi") else "texels"
+
+
+def pickled_bytes(data) -> int:
+    """Bytes of `data` pickled (arrays counted by their buffers, not copied)."""
+    buffers = []
+    header = pickle.dumps(data, protocol=5, buffer_callback=buffers.append)
+    return len(header) + sum(buffer.raw().nbytes for buffer in buffers)
+
+
+class CacheStrata:
+    """A TexelIrradianceCache's record chunks on the cluster (its `remote`): placement's
+    chunks as tasks, each worker keeping the strata of the chunks it ran; each later
+    evaluation (records_at) as tasks on the worker holding them.  What comes back: the
+    radii's ingredients per record, then per evaluation each record's irradiance and
+    gradients (84 bytes)."""
+
+    def __init__(self, backend: ClusterBackend, job, order: int):
+        self.backend, self.job, self.order = backend, job, order
+        self.shading = None
+        self.tasks = []  # (chunks, the worker that ran them), in record order
+
+    def _run(self, submit, groups):
+        """submit(group) → future for each group of chunks; yields (group, values) in
+        group order once all are done (cancel: BakeCancelled)."""
+        backend = self.backend
+        futures = {}
+        for first, group in enumerate(groups):
+            cost = sum(len(chunk.rows) for chunk in group)
+            futures[submit(group, cost)] = (first, group, cost)
+        results = [None] * len(groups)
+        with closing(backend._completed(futures, self.job.should_stop)) as finished:
+            for (first, group, _), values, _ in finished:
+                results[first] = values
+        return results
+
+    def place(self, cache, chunks, shading):
+        backend = self.backend
+        client = backend.session.client
+        backend._ship_levels(self.job)
+        self.shading = shading
+        workers = max(1, len(backend.session.workers()))
+        size = max(1, min(CHUNKS_PER_TASK, -(-len(chunks) // (2 * workers))))
+        groups = [chunks[i:i + size] for i in range(0, len(chunks), size)]
+
+        def submit(group, cost):
+            backend.statistics.shipped_bytes += pickled_bytes((group, shading))
+            return client.submit(place_chunks, backend._scene, list(backend._levels), self.order, group, shading,
+                                 key=f"gibake-ic-{backend._key}-{next(backend._number)}", priority=cost, retries=2)
+
+        summaries = []
+        for group, (values, holder) in zip(groups, self._run(submit, groups)):
+            summaries.extend(values)
+            if shading.keep:
+                self.tasks.append((group, holder))
+        return summaries
+
+    def records(self, cache, level, with_hemisphere):
+        backend = self.backend
+        client = backend.session.client
+        backend._ship_levels(self.job)
+        holders = {id(group): holder for group, holder in self.tasks}
+        groups = [group for group, _ in self.tasks]
+
+        def submit(group, cost):
+            radii = [cache.radii[chunk.records] for chunk in group]
+            backend.statistics.shipped_bytes += pickled_bytes((group, radii))
+            return client.submit(chunk_records, backend._scene, list(backend._levels), self.order, group,
+                                 self.shading, level, with_hemisphere, radii,
+                                 key=f"gibake-ic-{backend._key}-{next(backend._number)}", priority=cost, retries=2,
+                                 workers=[holders[id(group)]], allow_other_workers=True)
+
+        parts = []
+        for values, rederived in self._run(submit, groups):
+            parts.extend(values)
+            backend.statistics.strata_rederived += rederived
+        return parts
 
 
 class PbgiRenderer:
@@ -334,6 +452,9 @@ class WorkerContext:
                                            contact_probe_for(geometry, index), lights))
         self.levels = LightmapLevels(self)
         self._passes = {}
+        self._caches = {}
+        # (target, placement iteration, chunk number) → core.irradiance_cache._StrataBatch
+        self.strata = {}
 
     def tracers(self):
         """Every tracer of this context: the scene's, the contact probes' and the targets' AO
@@ -341,9 +462,24 @@ class WorkerContext:
         tracers = [self.tracer] + [t.contact_probe.tracer for t in self.targets if t.contact_probe is not None]
         return tracers + [t.ao_tracer for t in self.targets if t.ao_tracer is not None and t.ao_tracer is not self.tracer]
 
-    def texel_pass(self, spec, levels):
+    def hit_light(self, levels):
+        """The core.gather.HitLight of the bake's levels so far (`levels`, as shipped)."""
         if len(levels) > len(self.levels.hit_light.levels):
             self.levels.hit_light.levels = list(levels)
+        return self.levels.hit_light
+
+    def cache(self, order):
+        """Target `order`'s TexelIrradianceCache (before placement: what a chunk reads)."""
+        from .methods.ic import target_cache
+
+        with _building:
+            cache = self._caches.get(order)
+            if cache is None:
+                cache = self._caches[order] = target_cache(self, order)
+        return cache
+
+    def texel_pass(self, spec, levels):
+        self.hit_light(levels)
         # Parameters may hold arrays (adaptive sampling's rows to refine): keyed by their bytes.
         key = (spec.kind, spec.target, pickle.dumps(sorted(spec.params.items()), protocol=pickle.HIGHEST_PROTOCOL))
         with _building:
@@ -402,3 +538,55 @@ def _worker_address():
         return get_worker().address
     except (ImportError, ValueError):
         return f"pid {os.getpid()}"
+
+
+def _rays_now(context):
+    return sum(t.rays_traced_by_this_thread() for t in context.tracers())
+
+
+def place_chunks(payload, levels, order, chunks, shading):
+    """A task: record chunks (core.irradiance_cache.RecordChunk) of target `order` traced
+    and shaded as StrataShading `shading` says, kept here unless shading.keep is False;
+    returns ((each chunk's radii ingredients, this worker's address), this worker's
+    address, seconds, rays traced)."""
+    start = time.perf_counter()
+    context = _context(payload)
+    rays_before = _rays_now(context)
+    cache = context.cache(order)
+    hit_light = context.hit_light(levels) if shading.gathered else None
+    batches, summaries = cache.placed_chunks(chunks, shading, hit_light)
+    if shading.keep:
+        for chunk, batch in zip(chunks, batches):
+            context.strata[(order, chunk.iteration, chunk.number)] = batch
+    address = _worker_address()
+    return (summaries, address), address, time.perf_counter() - start, _rays_now(context) - rays_before
+
+
+def chunk_records(payload, levels, order, chunks, shading, level, with_hemisphere, radii):
+    """A task: the records' (irradiance, rotational, translational gradients) of record
+    chunks of target `order` at `level` (TexelIrradianceCache.records_at), from the
+    strata this worker kept, or made again here as place_chunks made them (their worker
+    died, or the scheduler moved the task); radii: the records' final radii per chunk.
+    Returns ((values per chunk, chunks made again), this worker's address, seconds, rays
+    traced)."""
+    start = time.perf_counter()
+    context = _context(payload)
+    rays_before = _rays_now(context)
+    cache = context.cache(order)
+    hit_light = context.hit_light(levels) if shading.gathered else None
+    missing = [chunk for chunk in chunks if (order, chunk.iteration, chunk.number) not in context.strata]
+    if missing:
+        batches, _ = cache.placed_chunks(missing, shading, hit_light)
+        for chunk, batch in zip(missing, batches):
+            context.strata[(order, chunk.iteration, chunk.number)] = batch
+    batches = [context.strata[(order, chunk.iteration, chunk.number)] for chunk in chunks]
+    values = cache.batch_records(batches, radii, level, hit_light, with_hemisphere)
+    return (values, len(missing)), _worker_address(), time.perf_counter() - start, _rays_now(context) - rays_before
+
+
+def _free_strata(key):
+    """Drop the strata and caches this worker keeps for the bake `key`."""
+    context = _contexts.get(key)
+    if context is not None:
+        context.strata.clear()
+        context._caches.clear()

@@ -17,6 +17,15 @@ Record placement depends on geometry only (hit distances fix the radii), so the 
 traced once and kept: each bounce of indirect light re-evaluates the radiance at the same
 hits from the previous bounce's lightmaps (core.gather.HitLight) and re-interpolates, and
 N bounces cost one set of record rays.
+
+An iteration's records are cut into record chunks (RecordChunk: whole records, about
+CHUNK_STRATA strata), the unit of the heavy work: tracing the strata, preparing and
+shading their hits, each bounce's re-shading and the records' irradiance and gradients.
+A chunk's random numbers depend only on its place in the iteration (its share of the
+iteration's stream, and a stream of its own for its hits), so a chunk gives the same
+values on this machine's pool or as a cluster's task (`remote`: core.cluster.CacheStrata,
+whose workers keep the strata they traced).  Choosing the records, coverage and the
+radii's clamping stay here: they are cheap.
 """
 
 import math
@@ -36,7 +45,7 @@ from .irradiance_records import (
 )
 from .irradiance_weights import behind_epsilons, record_weight_radii
 from .irradiance_octree import IrradianceOctree
-from .random_streams import record_hits_item, record_placement_item, work_item_rng
+from .random_streams import record_hits_item, record_placement_item, work_item_rng, work_item_rng_at
 from .ray_offset import offset_ray_origin
 from .sampling import randomly_rotated_frames
 from .texel_rays import contact_states
@@ -63,8 +72,10 @@ AUTO_MIN_RADIUS_FRACTION = 0.015
 # record reaches a quarter of its radius, Ward's accuracy a = 0.25) beats a smaller κ with
 # more rays per record in both time and error (docs/design_notes.md, Irradiance cache).
 WEIGHT_RADIUS_SCALE = 1.0
-# Radiance evaluations per work item on the tracer's pool (one random stream each).
-SHADE_CHUNK = 65_536
+# Strata per record chunk (whole records; the work item of placement and of every bounce,
+# on the tracer's pool or as a cluster's task, one random stream for its hits): small
+# enough that an iteration of a few hundred records spreads over a pool or a cluster.
+CHUNK_STRATA = 16_384
 # Hit distances below R_min are raised to it in the translational gradient: its 1/d
 # terms then stay bounded near walls and corners, where noisy strata an R_min away would
 # otherwise swing every texel the record reaches (docs/design_notes.md, Irradiance cache).
@@ -124,28 +135,69 @@ class _GrowingArray:
 
 
 @dataclass
+class RecordChunk:
+    """A work item of placement: the cache's records `records` (b of them) of placement
+    iteration `iteration`, which made `iteration_records` records from record
+    `iteration_first` on; number: the chunk's place among the iteration's chunks.  rows:
+    (b,) int64 their texels; frames: (b, 3, 3) float32; turns: (b,) int64 how far the
+    order of a record's footprint points is turned (records on edge texels; 0 elsewhere).
+    With the cache's target and seed, all it takes to trace and shade them anywhere."""
+
+    iteration: int
+    iteration_first: int
+    iteration_records: int
+    number: int
+    records: slice
+    rows: np.ndarray
+    frames: np.ndarray
+    turns: np.ndarray
+
+
+@dataclass
+class StrataShading:
+    """What placement's strata carry: gathered, ρ · B_0 at their hits, prepared for levels
+    up to `depth` (core.gather.PreparedHits); else AO within `ao_distance`.
+    with_hemisphere: they also keep what they find of the world, emitters and area lights.
+    keep: the strata are kept for records_at (not when only their radii are wanted)."""
+
+    gathered: bool
+    depth: int = 0
+    ao_distance: float = 0.0
+    with_hemisphere: bool = False
+    keep: bool = True
+
+
+@dataclass
 class _StrataBatch:
-    """The strata of the records one placement pass made (records: their slice of the
-    cache's records, b of them).
+    """The strata of a RecordChunk's b records (records: their slice of the cache's; rows,
+    frames as the chunk's; start_offsets (b, 3) float32: see TexelIrradianceCache).
 
     local_directions (b, M, N, 3) float32; hit_triangles (b, M, N) int32 (−1: miss or
-    dead), hit_u, hit_v (b, M, N) float32 (Embree's; dropped once shaded), hit_distances
-    (b, M, N) float32 (inf: miss), dead (b, M, N) bool (below the geometric surface);
-    after shading, placement_radiance (b, M, N, 3) float32 and, for irradiance, the hit
-    rows in SHADE_CHUNK pieces (chunks) with their core.gather.PreparedHits (prepared).
+    dead), hit_u, hit_v (b, M, N) float32 (Embree's) and directions (b·M·N, 3) float32
+    world, both dropped once shaded; hit_distances (b, M, N) float32 (inf: miss), dead
+    (b, M, N) bool (below the geometric surface); distance_radii (b,) float32 the raw
+    radii of the hit distances; after shading, placement_radiance (b, M, N, 3) float32
+    and, for irradiance, the rows (hit_rows) of the hit strata and their
+    core.gather.PreparedHits (prepared); hemisphere_radiance as with_hemisphere asks.
     """
 
     records: slice
+    rows: np.ndarray
+    frames: np.ndarray
+    start_offsets: np.ndarray
     local_directions: np.ndarray
     hit_triangles: np.ndarray
     hit_u: np.ndarray
     hit_v: np.ndarray
+    directions: np.ndarray
     hit_distances: np.ndarray
     dead: np.ndarray
+    distance_radii: np.ndarray = None
     placement_radiance: np.ndarray = None
-    chunks: list = None
-    prepared: list = None
+    hit_rows: np.ndarray = None
+    prepared: object = None
     hemisphere_radiance: np.ndarray = None
+    origins: np.ndarray = None
 
 
 def texel_footprints(surface):
@@ -207,8 +259,12 @@ class TexelIrradianceCache:
     """The records of one target's texels, their traced strata, and interpolation.
 
     surface: core.texels.TexelSurface (k texels); texels: its core.texels.TexelSet;
-    resolution: texels per side.  What the strata carry (irradiance or AO) is the caller's
-    `shade` (place_records_steps) and the radiance handed to interpolate.
+    resolution: texels per side.  What the strata carry (irradiance or AO) is
+    place_records_steps' choice; records_at and interpolate_at evaluate them.  remote:
+    None, or where the strata live and their work runs instead of this machine's pool
+    (core.cluster.CacheStrata: place(cache, chunks, shading) → each chunk's
+    (start_offsets, distance radii, raw radii); records(cache, level, with_hemisphere) →
+    each chunk's (irradiance, rotational, translational)).
     """
 
     def __init__(self, tracer, surface, texels, resolution: int, settings: CacheSettings, seed: int = 0,
@@ -247,14 +303,18 @@ class TexelIrradianceCache:
             "raw_radii": _GrowingArray((), np.float32), "start_offsets": _GrowingArray((3,), np.float32),
             "distance_radii": _GrowingArray((), np.float32),
         }
-        self.batches = []  # _StrataBatch per placement pass
+        self.batches = []  # _StrataBatch per record chunk, kept here (remote is None)
+        self.chunks = []  # RecordChunk per record chunk, in record order
+        self.remote = None
         self.radii = np.zeros(0, np.float32)
         self._neighbour_clamped = np.zeros(0, np.float32)
         self.rays_traced = 0
         self.iterations = 0
         # trace: record rays; shade: radiance at their hits; records: irradiance,
-        # gradients, radii; lookup: building the grid and querying every texel.
-        self.stopwatch = Stopwatch(("trace", "shade", "records", "lookup"))
+        # gradients; lookup: building the grid and querying every texel; choose: picking
+        # each iteration's records and clamping the radii.  With `remote`, trace and shade
+        # are the waits for the workers' tasks.
+        self.stopwatch = Stopwatch(("trace", "shade", "records", "lookup", "choose"))
         self.lookup_structure = LOOKUPS[settings.lookup]
         self.pool = tracer.pool
 
@@ -267,12 +327,6 @@ class TexelIrradianceCache:
     start_offsets = property(lambda self: self._columns["start_offsets"].data)
     # The raw radius from the hit distances alone, before the gradient limit.
     distance_radii = property(lambda self: self._columns["distance_radii"].data)
-
-    @property
-    def placement_radiance(self):
-        """The radiance `shade` gave each batch's strata at placement (the first pass's,
-        reused): one (b, M, N, 3) float32 per batch."""
-        return [batch.placement_radiance for batch in self.batches]
 
     def _footprints(self):
         """Footprint points of the texels a single point cannot stand for.
@@ -341,28 +395,24 @@ class TexelIrradianceCache:
         return (weight_sums > 0.0) | (self.free_fraction == 0.0)
 
     def place_records_steps(self, hit_light=None, depth: int = 0, ao_distance: float = 0.0,
-                            with_hemisphere: bool = False):
+                            with_hemisphere: bool = False, keep: bool = True):
         """Wavefront placement, as steps (fraction of texels covered yielded).
 
         hit_light: a core.gather.HitLight holding the direct light as level 0: the strata
         carry ρ · B_0 at their hits, which are prepared for levels up to `depth`
-        (prepared_radiance).  None: the strata carry AO within `ao_distance`
+        (core.gather.PreparedHits).  None: the strata carry AO within `ao_distance`
         (ao_radiance).  Either radiance limits the radii by its gradient.
         with_hemisphere: also keep what each stratum finds of the world, emitters and area
-        lights (hit_light.hemisphere, MIS-weighted against light samples) in
-        hemisphere_radiance, for full light whose direct pass leaves that part to the
-        cache (core.methods.ic).
+        lights (hit_light.hemisphere, MIS-weighted against light samples), which
+        records_at adds on request, for full light whose direct pass leaves that part to
+        the cache (core.methods.ic).  keep: False when the strata are not evaluated again
+        (records gathered otherwise: only their radii are wanted).
         """
-        self._hemisphere = hit_light.hemisphere if with_hemisphere and hit_light is not None else None
         count = len(self.surface.positions)
         if count == 0:
             return
-        if hit_light is None:
-            def shade(batch):
-                return self.ao_radiance(ao_distance, batch)
-        else:
-            def shade(batch):
-                return self.prepared_radiance(hit_light, depth, batch)
+        shading = StrataShading(hit_light is not None, int(depth), float(ao_distance),
+                                bool(with_hemisphere and hit_light is not None), bool(keep))
         rank = _lattice_rank(self.texels.texel_index, self.resolution)
         spacing = 1 << int(min(5, max(0, math.floor(math.log2(max(1, self.resolution // 4))))))
         order_key = np.lexsort((np.arange(count), -rank))
@@ -376,20 +426,96 @@ class TexelIrradianceCache:
             if not len(candidates):
                 spacing = max(1, spacing // 2)
                 continue
-            separation = spacing * self.footprints[candidates]
-            cell = float(separation.max())
-            keep = _choose_separated(self.surface.positions[candidates].astype(np.float64), separation, cell)
-            self._add_records(candidates[keep], shade)
+            with self.stopwatch.part("choose"):
+                separation = spacing * self.footprints[candidates]
+                cell = float(separation.max())
+                keep_point = _choose_separated(self.surface.positions[candidates].astype(np.float64), separation,
+                                               cell)
+            self._add_records(candidates[keep_point], shading, hit_light)
             self.iterations += 1
             spacing = max(1, spacing // 2)
             yield float(covered.mean())
 
-    def _add_records(self, rows, shade):
+    def record_chunks(self, rows):
+        """The RecordChunks of the next placement iteration's records at texels `rows` (in
+        the order chosen), their frames and turns drawn from the iteration's stream: the
+        frames first, then every stratum's two ξ (which each chunk draws for its own), then
+        the turns."""
+        item = record_placement_item(self.iterations)
+        count, strata = len(rows), self.m * self.n
+        rng = work_item_rng(self.seed, self.stream, item)
+        frames = randomly_rotated_frames(self.surface.shading_normals[rows], rng)
+        edge = self.edge_index[rows] >= 0
+        turns = np.zeros(count, np.int64)
+        after_strata = work_item_rng_at(self.seed, self.stream, item, count + 2 * strata * count)
+        turns[edge] = after_strata.integers(0, 1 << 30, int(edge.sum()))
+        first, size = self.record_count, max(1, CHUNK_STRATA // strata)
+        return [RecordChunk(self.iterations, first, count, number, slice(first + start, first + min(start + size, count)),
+                            rows[start:start + size], frames[start:start + size], turns[start:start + size])
+                for number, start in enumerate(range(0, count, size))]
+
+    def _add_records(self, rows, shading, hit_light):
         """Trace the strata of new records at texels `rows` and fix their radii."""
-        rng = work_item_rng(self.seed, self.stream, record_placement_item(self.iterations))
-        surface, m, n = self.surface, self.m, self.n
-        normals = surface.shading_normals[rows]
-        frames = randomly_rotated_frames(normals, rng)
+        with self.stopwatch.part("choose"):
+            chunks = self.record_chunks(rows)
+        if self.remote is None:
+            batches, summaries = self.placed_chunks(chunks, shading, hit_light)
+            if shading.keep:
+                self.batches.extend(batches)
+        else:
+            with self.stopwatch.part("trace"):  # the workers' tracing and shading, as waited for here
+                summaries = self.remote.place(self, chunks, shading)
+        self.chunks.extend(chunks)
+        self.rays_traced += len(rows) * self.m * self.n
+        columns = self._columns
+        first = len(self.raw_radii)
+        for chunk, (start_offsets, distance_radii, raw_radii) in zip(chunks, summaries, strict=True):
+            for name, values in (("record_texels", chunk.rows), ("frames", chunk.frames),
+                                 ("start_offsets", start_offsets), ("distance_radii", distance_radii),
+                                 ("raw_radii", raw_radii)):
+                columns[name].append(values)
+        with self.stopwatch.part("choose"):
+            all_rows = self.record_texels
+            radii = clamp_validity_radii(self.raw_radii, self.min_radii[all_rows], self.max_radii[all_rows])
+            # The earlier records' clamped radii stay valid; only pairs with a new record are
+            # compared (the same radii as clamping all of them again).
+            self._neighbour_clamped = clamp_added_radii_to_neighbours(self.surface.positions[all_rows], radii,
+                                                                      self._neighbour_clamped, first)
+            self.radii = np.maximum(self._neighbour_clamped, self.min_radii[all_rows]).astype(np.float32)
+
+    def placed_chunks(self, chunks, shading: StrataShading, hit_light=None):
+        """RecordChunks traced and shaded (their hits prepared, the tracer's pool sharing
+        the work): ([_StrataBatch], [(start_offsets (b, 3) float32, distance radii (b,)
+        float32, raw radii (b,) float32: the distance radii limited by the gradient of the
+        radiance)]) per chunk.  hit_light: as place_records_steps' (None for AO)."""
+        with self.stopwatch.part("trace"):
+            batches = [self._traced_chunk(chunk) for chunk in chunks]
+        with self.stopwatch.part("shade"):
+            if shading.with_hemisphere and not hit_light.hemisphere.is_empty:
+                for batch in batches:
+                    batch.hemisphere_radiance = self._hemisphere_radiance(hit_light.hemisphere, batch)
+            if shading.gathered:
+                def prepare(number):
+                    self._prepare_chunk(batches[number], chunks[number], hit_light, shading.depth)
+
+                self.pool.map_in_order(prepare, range(len(batches)))
+                radiance = self.pool.map_in_order(lambda batch: self._shaded(batch, hit_light, 0), batches)
+            else:
+                radiance = [self.ao_radiance(shading.ao_distance, batch) for batch in batches]
+        summaries = []
+        for batch, values in zip(batches, radiance):
+            batch.placement_radiance = values
+            batch.hit_u = batch.hit_v = batch.directions = batch.origins = None  # shaded: not read again
+            summaries.append((batch.start_offsets, batch.distance_radii, self._limited_radii(batch)))
+        return batches, summaries
+
+    def _traced_chunk(self, chunk):
+        """A RecordChunk's _StrataBatch: its strata drawn and traced (on the tracer's pool),
+        those below the surface found, the raw radii of their hit distances."""
+        rng = work_item_rng_at(self.seed, self.stream, record_placement_item(chunk.iteration),
+                               chunk.iteration_records + 2 * self.m * self.n * (chunk.records.start
+                                                                                 - chunk.iteration_first))
+        surface, m, n, rows, frames = self.surface, self.m, self.n, chunk.rows, chunk.frames
         local = record_strata_directions(len(rows), m, n, rng)
         directions = strata_to_world(local, frames)
         ground = surface.geometric_normals[rows]
@@ -408,8 +534,7 @@ class TexelIrradianceCache:
             points, free = self.edge_points[index], self.edge_free[index]  # (e, G², 3), (e, G²)
             order = np.argsort(~free, axis=1, kind="stable")  # free points first
             count_free = np.maximum(free.sum(axis=1), 1)
-            turn = rng.integers(0, 1 << 30, len(edge))
-            pick = (np.arange(m * n)[None, :] + turn[:, None]) % count_free[:, None]
+            pick = (np.arange(m * n)[None, :] + chunk.turns[edge][:, None]) % count_free[:, None]
             pick = np.take_along_axis(order, pick, axis=1)
             starts = np.take_along_axis(points, pick[..., None], axis=1).reshape(-1, 3)
             faces = np.repeat(ground[edge], m * n, axis=0)
@@ -417,47 +542,51 @@ class TexelIrradianceCache:
             start_offsets[edge] = (starts.reshape(len(edge), m * n, 3).astype(np.float64).mean(axis=1)
                                    - surface.positions[rows[edge]])
         flat_d = directions.reshape(-1, 3)
-        with self.stopwatch.part("trace"):
-            triangle, distance, u, v = self.tracer.intersect(flat_o, flat_d, UNBOUNDED, parallel=True)
-        self.rays_traced += len(flat_d)
+        triangle, distance, u, v = self.tracer.intersect(flat_o, flat_d, UNBOUNDED, parallel=True)
         shape = (len(rows), m, n)
         triangle = triangle.reshape(shape).astype(np.int32)
         distance = np.where(triangle >= 0, distance.reshape(shape), np.inf).astype(np.float32)
-        counted = np.where(dead, np.inf, distance)
-        raw = record_validity_radii(local, counted)
-        columns = self._columns
-        first = len(self.raw_radii)
-        for name, values in (("record_texels", rows), ("frames", frames), ("start_offsets", start_offsets)):
-            columns[name].append(values)
-        new = slice(first, first + len(rows))
-        batch = _StrataBatch(new, local, np.where(dead, -1, triangle), u.reshape(shape), v.reshape(shape), distance,
-                             dead)
-        self.batches.append(batch)
-        if getattr(self, "_hemisphere", None) is not None and not self._hemisphere.is_empty:
-            with self.stopwatch.part("shade"):
-                batch.hemisphere_radiance = self._hemisphere_radiance(flat_o, flat_d, local, batch)
+        batch = _StrataBatch(chunk.records, rows, frames, start_offsets, local, np.where(dead, -1, triangle),
+                             u.reshape(shape), v.reshape(shape), flat_d, distance, dead)
+        batch.distance_radii = record_validity_radii(local, np.where(dead, np.inf, distance))
+        batch.origins = flat_o
+        return batch
+
+    def _limited_radii(self, batch):
+        """(b,) float32: the distance radii limited by the placement radiance's gradient."""
         # Radiance's limit R ≤ E / |∇t E|: where light changes fast (a shadow's edge seen
         # across the floor, the wall beside a corner) records shrink until the first-order
         # term could at most double or cancel their value.
-        with self.stopwatch.part("shade"):
-            radiance = shade(batch)
-        batch.placement_radiance = radiance
-        batch.hit_u = batch.hit_v = None  # shade has prepared the hits: they are not read again
+        radiance = batch.placement_radiance
         irradiance = record_irradiance(radiance).astype(np.float64).mean(axis=1)
+        counted = np.where(batch.dead, np.inf, batch.hit_distances)
         gradient = translational_gradient_local(radiance, counted).astype(np.float64).mean(axis=2)
         magnitude = np.linalg.norm(gradient, axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
             limit = np.where(magnitude > 0.0, irradiance / magnitude, np.inf)
-        columns["distance_radii"].append(raw)
-        raw = np.minimum(raw, limit).astype(np.float32)
-        columns["raw_radii"].append(raw)
-        all_rows = self.record_texels
-        radii = clamp_validity_radii(self.raw_radii, self.min_radii[all_rows], self.max_radii[all_rows])
-        # The earlier records' clamped radii stay valid; only pairs with a new record are
-        # compared (the same radii as clamping all of them again).
-        self._neighbour_clamped = clamp_added_radii_to_neighbours(self.surface.positions[all_rows], radii,
-                                                                  self._neighbour_clamped, first)
-        self.radii = np.maximum(self._neighbour_clamped, self.min_radii[all_rows]).astype(np.float32)
+        return np.minimum(batch.distance_radii, limit).astype(np.float32)
+
+    def _prepare_chunk(self, batch, chunk, hit_light, depth: int):
+        """Prepare a batch's strata hits for levels up to `depth` (core.gather.PreparedHits,
+        kept in the batch: later bounces re-use their lookups and the light samples and
+        onward rays of hits evaluated on the spot), with the chunk's own stream."""
+        triangle = batch.hit_triangles.reshape(-1)
+        rows = np.flatnonzero(triangle >= 0)
+        u, v, t = batch.hit_u.reshape(-1), batch.hit_v.reshape(-1), batch.hit_distances.reshape(-1)
+        rng = work_item_rng(self.seed, self.stream, record_hits_item(chunk.iteration_first, chunk.number))
+        batch.hit_rows = rows
+        batch.prepared = hit_light.prepare(triangle[rows], u[rows].astype(np.float64), v[rows].astype(np.float64),
+                                           batch.directions[rows], t[rows], depth, rng)
+
+    def _shaded(self, batch, hit_light, level: int):
+        """(b, M, N, 3) float32 ρ · B_level at a batch's prepared strata hits (0 for misses
+        and dead strata; float32 as the records' irradiance and gradients: at 1024 rays per
+        record float64 here would cost 24 B per stratum)."""
+        out = np.zeros((*batch.hit_triangles.shape, 3), np.float32)
+        flat = out.view()
+        flat.shape = (-1, 3)  # raises rather than copy: the rows must land in out
+        flat[batch.hit_rows] = hit_light.outgoing_prepared(batch.prepared, level)
+        return out
 
     def radius_statistics(self):
         """Where the records go: {"weight_radius_texels": {bin: records} (R_w in texel
@@ -494,15 +623,45 @@ class TexelIrradianceCache:
     def record_count(self) -> int:
         return len(self.record_texels)
 
-    def interpolate(self, radiance):
-        """Texel irradiance from per-stratum radiance, one (b, M, N, 3) array per batch (as
-        placement_radiance, radiance_at_level, ao_radiance give): (k, 3) float32 E.
+    def interpolate_at(self, level=None, hit_light=None, with_hemisphere: bool = False):
+        """Texel irradiance (k, 3) float32 E interpolated from records_at(level, hit_light,
+        with_hemisphere)."""
+        return self._interpolated(self.records_at(level, hit_light, with_hemisphere))
 
-        Misses and dead strata must carry 0 (or the world, for AO's open sky).
-        """
+    def records_at(self, level=None, hit_light=None, with_hemisphere: bool = False):
+        """core.irradiance_records.IrradianceRecords of the strata's radiance: level None
+        (or 0), what placement shaded them with (AO, or ρ · B_0); else ρ · B_level at their
+        hits from hit_light (a HitLight holding that level).  with_hemisphere: plus what the
+        strata found of the world, emitters and area lights (place_records_steps')."""
+        rows = self.record_texels
+        if self.remote is not None:
+            with self.stopwatch.part("shade"):  # the workers' re-shading and records, as waited for here
+                parts = self.remote.records(self, level, with_hemisphere)
+        else:
+            parts = self.batch_records(self.batches, [self.radii[b.records] for b in self.batches], level, hit_light,
+                                       with_hemisphere)
+        if parts:
+            irradiance, rotational, translational = (np.concatenate(column) for column in zip(*parts))
+        else:
+            irradiance = np.zeros((0, 3), np.float32)
+            rotational = translational = np.zeros((0, 3, 3), np.float32)
+        return IrradianceRecords(self.surface.positions[rows], self.surface.shading_normals[rows], irradiance,
+                                 rotational, translational, self._weight_radii())
+
+    def batch_records(self, batches, radii, level=None, hit_light=None, with_hemisphere: bool = False):
+        """records_at's (irradiance (b, 3), rotational and translational gradients (b, 3,
+        3)) float32 of each batch's records, radii: their final radii (b,) each; the
+        re-shading on the tracer's pool."""
+        with self.stopwatch.part("shade"):
+            if not level:
+                radiance = [batch.placement_radiance for batch in batches]
+            else:
+                radiance = self.pool.map_in_order(lambda batch: self._shaded(batch, hit_light, level), batches)
+            if with_hemisphere:
+                radiance = [r if b.hemisphere_radiance is None else r + b.hemisphere_radiance
+                            for r, b in zip(radiance, batches)]
         with self.stopwatch.part("records"):
-            records = self._records_from(radiance)
-        return self._interpolated(records)
+            return [self._batch_records(b, r, radius) for b, r, radius in zip(batches, radiance, radii, strict=True)]
 
     def interpolate_irradiance(self, irradiance):
         """Texel irradiance from each record's own (r, 3) irradiance E (computed elsewhere,
@@ -556,33 +715,17 @@ class TexelIrradianceCache:
         _, centre, edges = self._plans
         return (lambda r: centre.interpolate(r, gradients), lambda r: edges.interpolate(r, gradients))
 
-    def _records_from(self, radiance):
-        """core.irradiance_records.IrradianceRecords of this radiance (a (b, M, N, 3) array
-        per batch)."""
-        rows = self.record_texels
-        weight_radii = self._weight_radii()
-        if not self.batches:
-            empty = np.zeros((0, 3), np.float32)
-            return IrradianceRecords(self.surface.positions[rows], self.surface.shading_normals[rows], empty,
-                                     np.zeros((0, 3, 3), np.float32), np.zeros((0, 3, 3), np.float32), weight_radii)
-        # Batch by batch: every quantity is per record, and the strata stay where placement
-        # put them (no columns of all strata, grown or concatenated).
-        parts = [self._batch_records(batch, values) for batch, values in zip(self.batches, radiance, strict=True)]
-        irradiance, rotational, translational = (np.concatenate(column) for column in zip(*parts))
-        return IrradianceRecords(self.surface.positions[rows], self.surface.shading_normals[rows], irradiance,
-                                 rotational, translational, weight_radii)
-
-    def _batch_records(self, batch, radiance):
+    def _batch_records(self, batch, radiance, radii):
         """(irradiance (b, 3), rotational and translational gradients (b, 3, 3)) float32 of
-        one batch's records from its strata's radiance (b, M, N, 3)."""
+        one batch's records from its strata's radiance (b, M, N, 3) and their final radii
+        (b,)."""
         s = self.settings
-        records = batch.records
         irradiance = record_irradiance(radiance)
         if not s.gradients:
             zeros = np.zeros((len(irradiance), 3, 3), np.float32)
             return irradiance, zeros, zeros
-        frames = self.frames[records]
-        min_radii = self.min_radii[self.record_texels[records]]
+        frames = batch.frames
+        min_radii = self.min_radii[batch.rows]
         distances = np.where(batch.dead, np.inf, batch.hit_distances)
         distances = np.maximum(distances, (GRADIENT_DISTANCE_FLOOR * min_radii)[:, None, None])
         rotational = gradients_to_world(rotational_gradient_local(batch.local_directions, radiance), frames)
@@ -591,7 +734,6 @@ class TexelIrradianceCache:
         # record near a corner meets the adjacent wall at tiny distances, and 1/d gradients
         # there would throw texels at its rim far off (raw radius 0 marks every record as
         # raised for the guard).
-        radii = self.radii[records]
         translational = guard_translational_gradients(translational, irradiance, np.zeros_like(radii), radii,
                                                       min_radii, distances)
         # A record on a texel across an edge or contact outline gathered from its free
@@ -599,7 +741,7 @@ class TexelIrradianceCache:
         # at the texel centre where the record stands: shift it back to the centre along
         # the gradient, or the footprint mean at interpolation would move it by the
         # gradient once more.
-        irradiance = (irradiance - np.einsum("ra,rac->rc", self.start_offsets[records], translational))
+        irradiance = (irradiance - np.einsum("ra,rac->rc", batch.start_offsets, translational))
         return irradiance.astype(np.float32), rotational, translational
 
     def ao_radiance(self, distance: float, batch):
@@ -608,82 +750,20 @@ class TexelIrradianceCache:
         open_sky = ~batch.dead & ((batch.hit_triangles < 0) | (batch.hit_distances > distance) | (distance <= 0.0))
         return np.repeat(open_sky[..., None].astype(np.float32), 3, axis=-1)
 
-    def _hemisphere_radiance(self, origins, directions, local, batch):
+    def _hemisphere_radiance(self, hemisphere, batch):
         """(b, M, N, 3) float32: what each stratum's ray finds of the world, emitters and
-        area lights, MIS-weighted as a texel's own cosine rays weigh it (core.direct); 0
-        for dead strata.  Strata are cosine-distributed: pdf cos θ / π."""
+        area lights (hemisphere: a core.lights HemisphereLight), MIS-weighted as a texel's
+        own cosine rays weigh it (core.direct); 0 for dead strata.  Strata are
+        cosine-distributed: pdf cos θ / π."""
         shape = batch.hit_triangles.shape
-        cosine_pdf = local.reshape(-1, 3)[:, 2].astype(np.float64) / math.pi
+        cosine_pdf = batch.local_directions.reshape(-1, 3)[:, 2].astype(np.float64) / math.pi
         triangle = np.where(batch.dead, -1, batch.hit_triangles).reshape(-1)
         # Embree's distances where hit (misses carry inf, which incoming_radiance ignores).
-        radiance = self._hemisphere.incoming_radiance(origins, directions, cosine_pdf, triangle,
-                                                      batch.hit_distances.reshape(-1), batch.hit_u.reshape(-1),
-                                                      batch.hit_v.reshape(-1))
+        radiance = hemisphere.incoming_radiance(batch.origins, batch.directions, cosine_pdf, triangle,
+                                                batch.hit_distances.reshape(-1), batch.hit_u.reshape(-1),
+                                                batch.hit_v.reshape(-1))
         radiance[batch.dead.reshape(-1)] = 0.0
         return radiance.reshape(*shape, 3).astype(np.float32)
-
-    @property
-    def hemisphere_radiance(self):
-        """One (b, M, N, 3) float32 per batch: what the strata found of the world, emitters
-        and area lights (place_records_steps' with_hemisphere), or None."""
-        if not self.batches or getattr(self.batches[0], "hemisphere_radiance", None) is None:
-            return None
-        return [batch.hemisphere_radiance for batch in self.batches]
-
-    def _shade_chunks(self, chunks, shade, out):
-        """shade(number) → (p, 3) for each SHADE_CHUNK piece of hit rows, on the tracer's
-        pool; the results scattered into out (b, M, N, 3) float32, zeros where nothing was
-        hit (the records' irradiance and gradients are float32 too, and at 1024 rays per
-        record float64 here cost 24 B per stratum).  Returns out."""
-        flat = out.view()
-        flat.shape = (-1, 3)  # raises rather than copy: the rows must land in out
-        for part, value in zip(chunks, self.pool.map_in_order(shade, range(len(chunks)))):
-            flat[part] = value
-        return out
-
-    def radiance_at_level(self, hit_light, level: int):
-        """ρ · B_level at every stratum's hit (0 for misses and dead strata), one (b, M, N,
-        3) float32 array per batch, from the hits prepared at placement
-        (prepared_radiance), on the tracer's pool."""
-        if level == 0 and all(batch.placement_radiance is not None for batch in self.batches):
-            return self.placement_radiance
-        with self.stopwatch.part("shade"):
-            out = []
-            for batch in self.batches:
-                def shade(number):
-                    return hit_light.outgoing_prepared(batch.prepared[number], level)
-
-                out.append(self._shade_chunks(batch.chunks, shade,
-                                              np.zeros((*batch.hit_triangles.shape, 3), np.float32)))
-            return out
-
-    def prepared_radiance(self, hit_light, depth: int, batch):
-        """(b, M, N, 3) float32 ρ · B_0 at the strata hits of a batch (0 for misses and
-        dead strata).  The hits are prepared for levels up to `depth` and kept in the
-        batch (core.gather.PreparedHits): later bounces re-use their lookups and the light
-        samples and onward rays of hits evaluated on the spot."""
-        triangle = batch.hit_triangles.reshape(-1)
-        rows = np.flatnonzero(triangle >= 0)
-        u, v, t = batch.hit_u.reshape(-1), batch.hit_v.reshape(-1), batch.hit_distances.reshape(-1)
-        directions = strata_to_world(batch.local_directions, self.frames[batch.records]).reshape(-1, 3)
-        chunks = _chunks(rows)
-        first = batch.records.start
-
-        def prepare(number):
-            part = chunks[number]
-            rng = work_item_rng(self.seed, self.stream, record_hits_item(first, number))
-            return hit_light.prepare(triangle[part], u[part].astype(np.float64), v[part].astype(np.float64),
-                                     directions[part], t[part], depth, rng)
-
-        batch.chunks = chunks
-        batch.prepared = self.pool.map_in_order(prepare, range(len(chunks)))
-        return self._shade_chunks(chunks, lambda number: hit_light.outgoing_prepared(batch.prepared[number], 0),
-                                  np.zeros((*batch.hit_triangles.shape, 3), np.float32))
-
-
-def _chunks(rows):
-    """rows in pieces of SHADE_CHUNK (one random stream each)."""
-    return [rows[i:i + SHADE_CHUNK] for i in range(0, len(rows), SHADE_CHUNK)]
 
 
 def record_debug_image(cache: TexelIrradianceCache):

@@ -59,6 +59,20 @@ def record_placement_item(iteration: int) -> int:
 
 
 def record_hits_item(first_record: int, chunk: int) -> int:
-    """Within a cache's stream: the light samples and onward rays of chunk `chunk` of the
-    strata hits of the placement batch starting at record `first_record`."""
+    """Within a cache's stream: the light samples and onward rays of the strata hits of
+    record chunk `chunk` (core.irradiance_cache.RecordChunk) of the placement iteration
+    starting at record `first_record`."""
     return 2_000_003 + 104_729 * first_record + chunk
+
+
+def work_item_rng_at(seed: int, stream: int, item: int, draws32: int):
+    """work_item_rng(seed, stream, item) as it stands after `draws32` 32-bit draws (float32
+    uniforms, integers below 2³⁰: one each), without making them: a chunk of a placement
+    iteration's records draws its own strata's share of the iteration's stream, wherever
+    it runs.  PCG64 yields two 32-bit draws per step and can jump ahead by steps."""
+    bit_generator = np.random.PCG64(np.random.SeedSequence([seed, stream, item]))
+    bit_generator.advance(draws32 // 2)
+    rng = np.random.Generator(bit_generator)
+    if draws32 % 2:
+        rng.random(1, dtype=np.float32)
+    return rng

@@ -3,7 +3,7 @@
 test runner, and the whole check has a timeout).
 
     python tests/cluster_checks.py identical   # AO, full light by brute force, the cache and PBGI
-    python tests/cluster_checks.py killed      # a worker killed mid-bake
+    python tests/cluster_checks.py killed      # a worker killed mid-bake (brute force, the cache)
     python tests/cluster_checks.py cancel      # a stop request mid-bake
 
 Prints one JSON line of findings; exits 1 on a mismatch.
@@ -47,8 +47,15 @@ def same(a, b):
 CASES = {
     "ao": {"lighting": "ao", "resolution": 32, "samples": 32},
     "full-brute": {"lighting": "full", "resolution": 32, "samples": 16, "bounces": 2},
+    # The cache's records are traced, shaded and re-shaded per bounce as record-chunk tasks.
+    "ao-ic": {"lighting": "ao", "method": "ic", "resolution": 32, "record_rays": 64},
+    "indirect-ic": {"lighting": "indirect", "method": "ic", "resolution": 32, "samples": 16, "record_rays": 64,
+                    "bounces": 2},
     "full-ic": {"lighting": "full", "method": "ic", "resolution": 32, "samples": 16, "record_rays": 64,
-                "bounces": 2},
+                "bounces": 3},
+    # Placement on the workers, the records' light from PBGI renders.
+    "full-ic-pbgi": {"lighting": "full", "method": "ic", "record_gather": "pbgi", "resolution": 32, "samples": 16,
+                     "record_rays": 64, "bounces": 2},
     # PBGI's renders run as receiver-chunk tasks; AO is renders only.
     "ao-pbgi": {"lighting": "ao", "method": "pbgi", "resolution": 96},
     "full-pbgi": {"lighting": "full", "method": "pbgi", "resolution": 32, "samples": 16, "bounces": 2},
@@ -60,29 +67,50 @@ def identical(session):
     for name, values in CASES.items():
         local, _ = bake(values)
         remote, report = bake(values, session)
-        findings[name] = {"identical": same(local, remote), "tasks": sum(report["cluster"]["tasks"].values()),
-                          "workers_used": len(report["cluster"]["tasks"])}
+        cluster = report["cluster"]
+        findings[name] = {"identical": same(local, remote), "tasks": sum(cluster["tasks"].values()),
+                          "workers_used": len(cluster["tasks"]), "task_kinds": cluster["task_kinds"],
+                          "returned_bytes": cluster["returned_bytes"]}
+        if "ic" in report["methods"]:
+            objects = report["methods"]["ic"]["objects"].values()
+            findings[name]["edge_records"] = sum(o["edge_records"] for o in objects)
     return findings, all(f["identical"] for f in findings.values())
 
 
 def killed(session):
-    values = {"lighting": "full", "resolution": 48, "samples": 64, "bounces": 2}
-    local, _ = bake(values)
-    pids = session.client.run(os.getpid)
-    victim = sorted(pids.items())[0][1]
-    done = threading.Event()
+    """Two bakes, each losing a worker: brute force in its first gather pass, the cache
+    while it places records (the strata the dead worker kept are made again for the
+    bounces).  The workers a bake loses are replaced (a LocalCluster's nanny restarts
+    them)."""
+    findings, ok = {}, True
+    cases = {"brute": ({"lighting": "full", "resolution": 48, "samples": 64, "bounces": 2}, "bounce 1", 1),
+             "ic": ({"lighting": "full", "method": "ic", "resolution": 48, "samples": 16, "record_rays": 128,
+                     "bounces": 2}, "placing records", 3)}
+    for name, (values, when, after) in cases.items():
+        local, _ = bake(values)
+        session.client.wait_for_workers(2, timeout=60)
+        pids = session.client.run(os.getpid)
+        victim = sorted(pids.items())[0][1]
+        done = threading.Event()
+        seen = []
 
-    def on_step(message):
-        # Kill one worker in the first gather pass, while most of its tasks are still to run.
-        if message.startswith("bounce 1") and not done.is_set():
-            os.kill(victim, signal.SIGKILL)
-            done.set()
+        def on_step(message, when=when, after=after, victim=victim, done=done, seen=seen):
+            # Kill one worker while most of its tasks (and, for the cache, the bounces
+            # that read the strata it keeps) are still to run.
+            if message.startswith(when) and not done.is_set():
+                seen.append(message)
+                if len(seen) >= after:
+                    os.kill(victim, signal.SIGKILL)
+                    done.set()
 
-    remote, report = bake(values, session, on_step)
-    cluster = report["cluster"]
-    findings = {"identical": same(local, remote), "killed": done.is_set(), "workers_lost": cluster["workers_lost"],
-                "tasks_rerun": cluster["tasks_rerun"], "tasks": cluster["tasks"]}
-    return findings, findings["identical"] and findings["killed"] and bool(cluster["workers_lost"])
+        remote, report = bake(values, session, on_step)
+        cluster = report["cluster"]
+        found = {"identical": same(local, remote), "killed": done.is_set(), "workers_lost": cluster["workers_lost"],
+                 "tasks_rerun": cluster["tasks_rerun"], "strata_rederived": cluster["strata_rederived"],
+                 "tasks": cluster["tasks"], "task_kinds": cluster["task_kinds"]}
+        findings[name] = found
+        ok = ok and found["identical"] and found["killed"] and bool(cluster["workers_lost"])
+    return findings, ok
 
 
 def cancel(session):

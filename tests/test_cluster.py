@@ -27,16 +27,30 @@ def run_check(mode):
 def test_cluster_bakes_the_local_images_bit_for_bit():
     code, findings = run_check("identical")
     assert code == 0, findings
+    ic_workers = set()
     for case, found in findings.items():
         assert found["identical"], case
-        assert found["workers_used"] == 2, (case, found)  # both workers took part
+        if "-ic" not in case:
+            assert found["workers_used"] == 2, (case, found)  # both workers took part
+            continue
+        # The records were traced and shaded on the workers, those on texels across an edge
+        # or contact outline among them, and their results came back.  (An iteration of
+        # these tiny bakes is often one task: both workers need not take part in each.)
+        ic_tasks = found["task_kinds"].get("ic", {})
+        assert sum(ic_tasks.values()) >= 4, (case, found)
+        assert found["edge_records"] > 0 and found["returned_bytes"] > 0, (case, found)
+        ic_workers |= set(ic_tasks)
+    assert len(ic_workers) == 2, findings
 
 
 def test_a_worker_killed_mid_bake_loses_nothing():
     code, findings = run_check("killed")
     assert code == 0, findings
-    assert findings["killed"] and findings["identical"]
-    assert findings["workers_lost"], findings  # and the report says so
+    for case in ("brute", "ic"):
+        found = findings[case]
+        assert found["killed"] and found["identical"], (case, found)
+        assert found["workers_lost"], (case, found)  # and the report says so
+    assert sum(findings["ic"]["task_kinds"].get("ic", {}).values()) > 0, findings
 
 
 def test_stop_request_cancels_the_distributed_bake():

@@ -136,6 +136,41 @@ def test_same_image_for_one_or_two_threads():
         np.testing.assert_array_equal(a, b)
 
 
+def test_a_generator_positioned_ahead_gives_the_draws_it_skips_to():
+    from gibake.core.random_streams import work_item_rng, work_item_rng_at
+
+    # A placement iteration's stream: frames (count float32), then 2 per stratum, then a
+    # turn (below 2³⁰) per edge record; a chunk draws its strata's share from its place.
+    count, strata = 7, 15
+    rng = work_item_rng(3, 100_003, 1_000_004)
+    rng.random(count, dtype=np.float32)
+    xi = rng.random((count, strata, 2), dtype=np.float32)
+    turns = rng.integers(0, 1 << 30, 4)
+    for first in range(count):  # odd and even offsets
+        ahead = work_item_rng_at(3, 100_003, 1_000_004, count + 2 * strata * first)
+        np.testing.assert_array_equal(ahead.random((count - first, strata, 2), dtype=np.float32), xi[first:])
+    after = work_item_rng_at(3, 100_003, 1_000_004, count + 2 * strata * count)
+    np.testing.assert_array_equal(after.integers(0, 1 << 30, 4), turns)
+
+
+def test_record_chunks_of_any_size_give_the_same_ao(monkeypatch):
+    # AO draws no numbers at the hits, so the image must not depend on how an iteration's
+    # records are cut into chunks (each draws its strata from its place in the stream):
+    # what lets a chunk run alone on a cluster's worker.
+    import gibake.core.irradiance_cache as cache_module
+
+    geometry, lights = box_on_floor()
+    images = []
+    for strata in (cache_module.CHUNK_STRATA, 1000, 1 << 30):
+        monkeypatch.setattr(cache_module, "CHUNK_STRATA", strata)
+        pixels, report = bake_pixels(geometry, lights, lighting="ao", method="ic", resolution=32, record_rays=256)
+        images.append(pixels)
+        assert report.statistics["ic"]["objects"]["Floor"]["edge_records"] > 0
+    for other in images[1:]:
+        for a, b in zip(images[0], other):
+            np.testing.assert_array_equal(a, b)
+
+
 @pytest.mark.parametrize("scale", [1e-3, 1e4])
 def test_scaled_scenes_give_the_same_image(scale):
     # Radii, behind-test tolerances and ray offsets all follow the scene's size: the

@@ -90,6 +90,8 @@ class IrradianceCacheMethod(Estimator):
                 return (yield from self._ao(job, caches))
             return (yield from self._gathered(job, caches, bounces))
         finally:
+            if job.cluster is not None:
+                job.cluster.release_cache_strata()
             job.statistics[self.name] = cache_statistics(caches)
             if bounces and caches:
                 job.statistics[self.name]["bounces"] = bounces
@@ -110,23 +112,24 @@ class IrradianceCacheMethod(Estimator):
             merged["bounces"] = total.get("bounces", part.get("bounces"))
         return merged
 
-    def _placed_cache(self, job, order, hit_light=None, work=0, with_hemisphere=False):
+    def _placed_cache(self, job, order, hit_light=None, work=0, with_hemisphere=False, keep=True):
         """Target `order`'s cache with its records placed (steps); hit_light: the
         core.gather.HitLight with the direct light as level 0, or None for AO.  work:
         the texel-passes placement counts for in the progress.  with_hemisphere: the
         strata also find the world's, emitters' and area lights' share of the direct light
-        (full light whose records interpolate it: `shared` in _gathered)."""
+        (full light whose records interpolate it: `shared` in _gathered).  keep: the
+        strata are evaluated again (not when PBGI gathers the records)."""
         from ..images import safe_file_stem, write_image
-        from ..irradiance_cache import TexelIrradianceCache, record_debug_image
-        from ..random_streams import irradiance_cache_stream
+        from ..irradiance_cache import record_debug_image
 
         s, target = job.settings, job.targets[order]
         with job.timer.part("trace"):
-            cache = TexelIrradianceCache(job.tracer, target.surface, target.texels, target.lightmap.resolution,
-                                         cache_settings(s), s.seed, irradiance_cache_stream(order),
-                                         target.contact_probe)
+            cache = target_cache(job, order)
+        if job.cluster is not None:
+            # The strata live on the workers, freed when the bake ends (estimate's finally).
+            cache.remote = job.cluster.cache_strata(job, order)
         steps = cache.place_records_steps(hit_light, depth=max(0, int(s.bounces) - 1), ao_distance=s.ao_distance,
-                                          with_hemisphere=with_hemisphere)
+                                          with_hemisphere=with_hemisphere, keep=keep)
         yield from job.follow(steps, f"placing records on {target.lightmap.name}", work)
         if s.debug_records:
             with job.timer.part("write"):
@@ -147,7 +150,7 @@ class IrradianceCacheMethod(Estimator):
             caches.append((target.lightmap.name, cache))
             with job.timer.part("trace"):
                 # The AO of the strata is what placement shaded them with.
-                ao = (cache.interpolate(cache.placement_radiance)[:, 0] / math.pi).astype(np.float32)
+                ao = (cache.interpolate_at()[:, 0] / math.pi).astype(np.float32)
             values.append(np.minimum(ao, 1.0))
         return values
 
@@ -190,7 +193,8 @@ class IrradianceCacheMethod(Estimator):
             levels.add(light)
             if not caches:
                 for order, target in enumerate(job.targets):
-                    cache = yield from self._placed_cache(job, order, levels.hit_light, with_hemisphere=shared)
+                    cache = yield from self._placed_cache(job, order, levels.hit_light, with_hemisphere=shared,
+                                                          keep=not with_pbgi)
                     caches.append((target.lightmap.name, cache))
             if with_pbgi:
                 # Objects without a lightmap keep their direct light: only records gather.
@@ -205,11 +209,8 @@ class IrradianceCacheMethod(Estimator):
                         indirect.append((cache.interpolate_irradiance(math.pi * values) / math.pi).astype(np.float32))
                     continue
                 with job.timer.part("trace"):
-                    radiance = cache.radiance_at_level(levels.hit_light, bounce - 1)
-                    found = cache.hemisphere_radiance if shared else None
-                    if found is not None:
-                        radiance = [r + h for r, h in zip(radiance, found)]
-                    indirect.append((cache.interpolate(radiance) / math.pi).astype(np.float32))
+                    irradiance = cache.interpolate_at(bounce - 1, levels.hit_light, with_hemisphere=shared)
+                    indirect.append((irradiance / math.pi).astype(np.float32))
                 yield job.done(target.texels.count, f"bounce {bounce} on {target.lightmap.name}")
             # With `shared`, `indirect` holds the strata's share of the direct light too.
             before, light = light, [d + i for d, i in zip(sampled if shared else direct, indirect)]
@@ -218,14 +219,28 @@ class IrradianceCacheMethod(Estimator):
         return light if s.lighting == "full" else indirect
 
 
+def target_cache(job, order):
+    """The TexelIrradianceCache of target number `order` of a job (an EstimateJob, or a
+    cluster worker's copy of it: core.cluster.WorkerContext), before placement."""
+    from ..irradiance_cache import TexelIrradianceCache
+    from ..random_streams import irradiance_cache_stream
+
+    s, target = job.settings, job.targets[order]
+    return TexelIrradianceCache(job.tracer, target.surface, target.texels, target.lightmap.resolution,
+                                cache_settings(s), s.seed, irradiance_cache_stream(order), target.contact_probe)
+
+
 def cache_statistics(caches):
     """The report's entry of [(object name, TexelIrradianceCache)]: records, record rays,
     hit rate (texels served by interpolation) and seconds per part, in all and per
     object."""
+    import numpy as np
+
     if not caches:
         return {}
     objects = {name: {"records": c.record_count, "record_rays": int(c.rays_traced),
                       "texels": int(len(c.surface.positions)), "iterations": c.iterations,
+                      "edge_records": int(np.count_nonzero(c.edge_index[c.record_texels] >= 0)),
                       **c.radius_statistics()}
                for name, c in caches}
     records = sum(o["records"] for o in objects.values())
