@@ -13,7 +13,12 @@ shipping the scene and the lightmap levels (report.json's 'cluster'), and the wo
 serial being everything but the passes (load, export, unwrap, texels, post, write), wait
 the time each pass costs besides its tasks (building its layout here, the barrier before
 the next pass, shipping a level) fitted from the 1-worker run, is checked against the
-2-worker run.  Writes cluster_bench.json and
+2-worker run.
+
+Then the irradiance cache (full light, its records as record-chunk tasks: placement,
+re-shading per bounce), once each locally with all threads and on 1 and 2 worker
+processes: seconds, identical images, its tasks and the bytes shipped to and returned from
+the workers (--no-ic leaves it out).  Writes cluster_bench.json and
 cluster_bench.png (seconds against workers, measured and modelled, log–log) and prints a
 table.
 """
@@ -34,6 +39,8 @@ PASSES = 1 + SETTINGS["bounces"]
 REPEATS = 2
 WORKERS = (1, 2)
 EMPTY_TASKS = 400
+IC_SETTINGS = {"lighting": "full", "method": "ic", "resolution": 128, "samples": 16, "record_rays": 256,
+               "bounces": 2}
 
 log = common.Logger("cluster_bench")
 
@@ -78,6 +85,7 @@ def main(argv=None):
     parser.add_argument("--out", default="bench/results")
     parser.add_argument("--resolution", type=int, default=SETTINGS["resolution"])
     parser.add_argument("--samples", type=int, default=SETTINGS["samples"])
+    parser.add_argument("--no-ic", action="store_true", help="leave out the irradiance cache's runs")
     args = parser.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
     values = {**SETTINGS, "resolution": args.resolution, "samples": args.samples}
@@ -97,12 +105,23 @@ def main(argv=None):
                      "seconds": seconds, "stages": report["stages"], "identical": True})
         log(f"local {count} threads: {seconds:.2f} s")
     reference = local[threads]
+    ic_rows, ic_reference = [], None
+    if not args.no_ic:
+        bake_once({**IC_SETTINGS, "resolution": 32, "threads": threads})  # warm-up
+        seconds, ic_reference, report = bake_once({**IC_SETTINGS, "threads": threads})
+        ic_rows.append(ic_row(f"local, {threads} threads", 0, seconds, report, True))
     for workers in WORKERS:
         session = connect(f"local:{workers}")
         try:
             bake_once({**values, "samples": 1}, session)  # the workers load their modules
             overhead = task_overhead(session)
             seconds, pixels, report = fastest(lambda: bake_once(values, session))
+            if not args.no_ic:
+                bake_once({**IC_SETTINGS, "resolution": 32}, session)  # the workers load the cache's modules
+                ic_seconds, ic_pixels, ic_report = bake_once(IC_SETTINGS, session)
+                same = all(np.array_equal(ic_pixels[name], ic_reference[name]) for name in ic_reference)
+                ic_rows.append(ic_row(f"cluster, {workers} worker{'s' if workers > 1 else ''}", workers, ic_seconds,
+                                      ic_report, same))
         finally:
             session.close()
         cluster = report["cluster"]
@@ -115,7 +134,8 @@ def main(argv=None):
         log(f"cluster {workers} workers: {seconds:.2f} s, identical {identical}, "
             f"{rows[-1]['tasks']} tasks, overhead {overhead * 1e3:.1f} ms/task")
     model = fit_model(rows)
-    results = {"scene": SCENE, "settings": values, "rows": rows, "model": model,
+    results = {"scene": SCENE, "settings": values, "rows": rows, "model": model, "ic_settings": IC_SETTINGS,
+               "ic_rows": ic_rows,
                "machine": common.machine_info(), "gibake_source": common.source_state()}
     with open(os.path.join(args.out, "cluster_bench.json"), "w", encoding="utf-8") as f:
         json.dump(results, f, indent=2)
@@ -133,7 +153,28 @@ def main(argv=None):
           f"{', '.join(f'{e * 100:+.0f} % at {n}' for n, e in model['error'].items())} workers); "
           f"a cluster of N machines like this one beats one machine's {threads} threads from "
           f"N ≥ {model['break_even_machines']}")
+    if ic_rows:
+        print(f"irradiance cache ({IC_SETTINGS}):")
+        print(f"{'run':22} {'seconds':>8} {'identical':>9} {'ic tasks':>8} {'work s':>7} {'shipped':>9} "
+              f"{'returned':>9}  cache seconds")
+        for row in ic_rows:
+            print(f"{row['run']:22} {row['seconds']:8.2f} {str(row['identical']):>9} {row.get('ic_tasks', ''):>8} "
+                  f"{row.get('work_seconds', 0):7.2f} {row.get('shipped_bytes', 0) / 1e6:8.2f}M "
+                  f"{row.get('returned_bytes', 0) / 1e6:8.2f}M  {row['cache_seconds']}")
     return 0
+
+
+def ic_row(run, workers, seconds, report, identical):
+    """A row of the cache's table from a bake's report."""
+    row = {"run": run, "workers": workers, "seconds": seconds, "identical": identical,
+           "records": report["methods"]["ic"]["records"], "cache_seconds": report["methods"]["ic"]["seconds"]}
+    cluster = report.get("cluster")
+    if cluster:
+        row.update({"ic_tasks": sum(cluster["task_kinds"].get("ic", {}).values()),
+                    "ic_tasks_per_worker": cluster["task_kinds"].get("ic", {}),
+                    "work_seconds": sum(cluster["task_seconds"].values()), "shipped_bytes": cluster["shipped_bytes"],
+                    "returned_bytes": cluster["returned_bytes"]})
+    return row
 
 
 def fit_model(rows):
