@@ -489,7 +489,19 @@ class WorkerContext:
         return texel_pass
 
 
+def _one_kernel_thread():
+    """Compiled kernels run on the task's own thread: a worker runs a task per thread it
+    has (one per core), and kernels spreading over every core besides spin against each
+    other and the other tasks (a kernel launch took 5–10× as long on a busy worker).
+    numba's setting is per calling thread; kernels give the same values on any count."""
+    import numba
+
+    if numba.get_num_threads() != 1:
+        numba.set_num_threads(1)
+
+
 def _context(payload):
+    _one_kernel_thread()
     with _building:
         context = _contexts.get(payload.key)
         if context is None:
@@ -521,6 +533,7 @@ def render_receivers(fixed, points, per_render, chunk):
     from .pbgi_raster import render_range
 
     start_time = time.perf_counter()
+    _one_kernel_thread()
     count = len(points[0])
     outputs = (np.zeros((count, 3)), np.zeros((count, 3)), np.zeros(count))
     values = []

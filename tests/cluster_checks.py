@@ -77,11 +77,18 @@ def identical(session):
     return findings, all(f["identical"] for f in findings.values())
 
 
+def _strata_kept():
+    """On a worker: how many cache chunks it keeps (core.cluster's contexts)."""
+    from gibake.core import cluster
+
+    return sum(len(context.strata) for context in cluster._contexts.values())
+
+
 def killed(session):
-    """Two bakes, each losing a worker: brute force in its first gather pass, the cache
-    while it places records (the strata the dead worker kept are made again for the
-    bounces).  The workers a bake loses are replaced (a LocalCluster's nanny restarts
-    them)."""
+    """Two bakes, each losing a worker: brute force in its first gather pass; the cache
+    while it places records, the worker that keeps the most of its strata, so that the
+    bounces must make them again.  The workers a bake loses are replaced (a
+    LocalCluster's nanny restarts them)."""
     findings, ok = {}, True
     cases = {"brute": ({"lighting": "full", "resolution": 48, "samples": 64, "bounces": 2}, "bounce 1", 1),
              "ic": ({"lighting": "full", "method": "ic", "resolution": 48, "samples": 16, "record_rays": 128,
@@ -90,17 +97,18 @@ def killed(session):
         local, _ = bake(values)
         session.client.wait_for_workers(2, timeout=60)
         pids = session.client.run(os.getpid)
-        victim = sorted(pids.items())[0][1]
         done = threading.Event()
         seen = []
 
-        def on_step(message, when=when, after=after, victim=victim, done=done, seen=seen):
+        def on_step(message, when=when, after=after, pids=pids, done=done, seen=seen):
             # Kill one worker while most of its tasks (and, for the cache, the bounces
             # that read the strata it keeps) are still to run.
             if message.startswith(when) and not done.is_set():
                 seen.append(message)
                 if len(seen) >= after:
-                    os.kill(victim, signal.SIGKILL)
+                    kept = session.client.run(_strata_kept)
+                    victim = max(sorted(kept), key=lambda address: kept[address])
+                    os.kill(pids[victim], signal.SIGKILL)
                     done.set()
 
         remote, report = bake(values, session, on_step)
@@ -110,6 +118,7 @@ def killed(session):
                  "tasks": cluster["tasks"], "task_kinds": cluster["task_kinds"]}
         findings[name] = found
         ok = ok and found["identical"] and found["killed"] and bool(cluster["workers_lost"])
+        ok = ok and (name != "ic" or found["strata_rederived"] > 0)
     return findings, ok
 
 

@@ -50,7 +50,8 @@ def test_a_worker_killed_mid_bake_loses_nothing():
         found = findings[case]
         assert found["killed"] and found["identical"], (case, found)
         assert found["workers_lost"], (case, found)  # and the report says so
-    assert sum(findings["ic"]["task_kinds"].get("ic", {}).values()) > 0, findings
+    # The cache's dead worker kept strata: the bounces made them again elsewhere.
+    assert findings["ic"]["strata_rederived"] > 0, findings
 
 
 def test_stop_request_cancels_the_distributed_bake():
