@@ -675,7 +675,7 @@ class TexelIrradianceCache:
         return self._interpolated(records)
 
     def _interpolated(self, records):
-        """interpolate's texel irradiance of core.irradiance_records.IrradianceRecords."""
+        """interpolate_at's texel irradiance of core.irradiance_records.IrradianceRecords."""
         with self.stopwatch.part("lookup"):
             centre, edges = self._lookups(records)
             values, weight_sums, _ = centre(records)
