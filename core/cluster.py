@@ -161,6 +161,7 @@ class ClusterBackend:
         self._scene = None
         self._levels = []
         self._strata = []
+        self._kept = []  # the cache's futures, noted at its end (_completed's `kept`)
         self._number = itertools.count()
         self.rays = 0  # traced by the workers for this bake (or frame)
         statistics.address = session.address
@@ -218,12 +219,14 @@ class ClusterBackend:
         job.done_work = start_work + work
         return [p.values for p in passes]
 
-    def _completed(self, futures, should_stop):
+    def _completed(self, futures, should_stop, kept=None):
         """Yield (the task's entry in `futures`, its values, fraction of the cost done) as
         tasks finish, counting each worker's tasks, seconds and rays; raises BakeCancelled
         when should_stop() turns True after a task.  futures: {future: (…, cost)} of tasks
         returning (values, worker, seconds, rays).  Whatever ends the run, the tasks left
-        are cancelled and reruns and lost workers noted."""
+        are cancelled and reruns and lost workers noted; or, with `kept` (a list), the
+        futures are added to it and noted later (_note_kept: the cache's many small
+        rounds, where asking the scheduler after each would cost more than its tasks)."""
         distributed = _distributed()
         total = max(1.0, float(sum(entry[-1] for entry in futures.values())))
         done = 0.0
@@ -247,8 +250,18 @@ class ClusterBackend:
         finally:
             if remaining:
                 self.session.client.cancel(list(remaining))
-            self._note_reruns(list(futures))
+            if kept is not None:
+                kept.extend(futures)
+            else:
+                self._note_reruns(list(futures))
+                self._note_lost_workers()
+
+    def _note_kept(self):
+        """Note the reruns and lost workers of the futures _completed kept."""
+        if self._kept:
+            self._note_reruns(self._kept)
             self._note_lost_workers()
+        self._kept = []
 
     def cache_strata(self, job, order):
         """A core.irradiance_cache.TexelIrradianceCache's `remote` for target `order`: its
@@ -258,7 +271,9 @@ class ClusterBackend:
         return strata
 
     def release_cache_strata(self):
-        """Free the strata the workers keep for this bake (or frame)."""
+        """Free the strata the workers keep for this bake (or frame), noting the reruns and
+        lost workers of the cache's tasks."""
+        self._note_kept()
         self._strata = []
         try:
             self.session.client.run(_free_strata, self._key)
@@ -325,7 +340,7 @@ class CacheStrata:
             cost = sum(len(chunk.rows) for chunk in group)
             futures[submit(group, cost)] = (first, group, cost)
         results = [None] * len(groups)
-        with closing(backend._completed(futures, self.job.should_stop)) as finished:
+        with closing(backend._completed(futures, self.job.should_stop, backend._kept)) as finished:
             for (first, group, _), values, _ in finished:
                 results[first] = values
         return results
@@ -335,7 +350,8 @@ class CacheStrata:
         client = backend.session.client
         backend._ship_levels(self.job)
         self.shading = shading
-        workers = max(1, len(backend.session.workers()))
+        statistics = backend.statistics
+        workers = max(1, len(statistics.workers) - len(statistics.workers_lost))
         size = max(1, min(CHUNKS_PER_TASK, -(-len(chunks) // (2 * workers))))
         groups = [chunks[i:i + size] for i in range(0, len(chunks), size)]
 
