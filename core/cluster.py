@@ -161,7 +161,6 @@ class ClusterBackend:
         self._scene = None
         self._levels = []
         self._strata = []
-        self._kept = []  # the cache's futures, noted at its end (_completed's `kept`)
         self._number = itertools.count()
         self.rays = 0  # traced by the workers for this bake (or frame)
         statistics.address = session.address
@@ -180,7 +179,10 @@ class ClusterBackend:
     def _ship(self, data):
         start = time.perf_counter()
         self.statistics.shipped_bytes += pickled_bytes(data)
-        future = self.session.client.scatter(data, broadcast=True, hash=False)
+        # To every worker the scheduler has now (the client's own list can still hold a
+        # worker that died, and lack its replacement): data scattered has no lineage, a
+        # copy on each worker is what lets the bake lose one.
+        future = self.session.client.scatter(data, workers=list(self.session.workers()), broadcast=True, hash=False)
         self.statistics.ship_seconds += time.perf_counter() - start
         return future
 
@@ -219,14 +221,12 @@ class ClusterBackend:
         job.done_work = start_work + work
         return [p.values for p in passes]
 
-    def _completed(self, futures, should_stop, kept=None):
+    def _completed(self, futures, should_stop):
         """Yield (the task's entry in `futures`, its values, fraction of the cost done) as
         tasks finish, counting each worker's tasks, seconds and rays; raises BakeCancelled
         when should_stop() turns True after a task.  futures: {future: (…, cost)} of tasks
         returning (values, worker, seconds, rays).  Whatever ends the run, the tasks left
-        are cancelled and reruns and lost workers noted; or, with `kept` (a list), the
-        futures are added to it and noted later (_note_kept: the cache's many small
-        rounds, where asking the scheduler after each would cost more than its tasks)."""
+        are cancelled and reruns and lost workers noted."""
         distributed = _distributed()
         total = max(1.0, float(sum(entry[-1] for entry in futures.values())))
         done = 0.0
@@ -250,18 +250,7 @@ class ClusterBackend:
         finally:
             if remaining:
                 self.session.client.cancel(list(remaining))
-            if kept is not None:
-                kept.extend(futures)
-            else:
-                self._note_reruns(list(futures))
-                self._note_lost_workers()
-
-    def _note_kept(self):
-        """Note the reruns and lost workers of the futures _completed kept."""
-        if self._kept:
-            self._note_reruns(self._kept)
-            self._note_lost_workers()
-        self._kept = []
+            self._note_reruns_and_lost_workers(list(futures))
 
     def cache_strata(self, job, order):
         """A core.irradiance_cache.TexelIrradianceCache's `remote` for target `order`: its
@@ -271,9 +260,7 @@ class ClusterBackend:
         return strata
 
     def release_cache_strata(self):
-        """Free the strata the workers keep for this bake (or frame), noting the reruns and
-        lost workers of the cache's tasks."""
-        self._note_kept()
+        """Free the strata the workers keep for this bake (or frame)."""
         self._strata = []
         try:
             self.session.client.run(_free_strata, self._key)
@@ -284,20 +271,23 @@ class ClusterBackend:
         """A core.pbgi.PbgiScene's `remote`: its renders as receiver-chunk tasks here."""
         return PbgiRenderer(self)
 
-    def _note_reruns(self, futures):
-        """Count the tasks the scheduler ran more than once (their worker died)."""
+    def _note_reruns_and_lost_workers(self, futures):
+        """Count the tasks the scheduler ran more than once (their worker died) and note
+        the workers gone, in one round trip to the scheduler (the cache's rounds are
+        many and short); asked while the futures are held, as the scheduler forgets
+        released tasks."""
         keys = {f.key for f in futures}
 
-        def suspicious(dask_scheduler, keys=keys):
-            return sum(1 for key in keys if key in dask_scheduler.tasks and dask_scheduler.tasks[key].suspicious)
+        def ask(dask_scheduler, keys=keys):
+            tasks = dask_scheduler.tasks
+            return (sum(1 for key in keys if key in tasks and tasks[key].suspicious),
+                    {address: worker.nthreads for address, worker in dask_scheduler.workers.items()})
 
         try:
-            self.statistics.tasks_rerun += self.session.client.run_on_scheduler(suspicious)
+            reruns, now = self.session.client.run_on_scheduler(ask)
         except Exception:  # noqa: BLE001 - the count is for the report; the bake is done
-            pass
-
-    def _note_lost_workers(self):
-        now = self.session.workers()
+            return
+        self.statistics.tasks_rerun += reruns
         for address in self.statistics.workers:
             if address not in now and address not in self.statistics.workers_lost:
                 self.statistics.workers_lost.append(address)
@@ -340,7 +330,7 @@ class CacheStrata:
             cost = sum(len(chunk.rows) for chunk in group)
             futures[submit(group, cost)] = (first, group, cost)
         results = [None] * len(groups)
-        with closing(backend._completed(futures, self.job.should_stop, backend._kept)) as finished:
+        with closing(backend._completed(futures, self.job.should_stop)) as finished:
             for (first, group, _), values, _ in finished:
                 results[first] = values
         return results
