@@ -314,69 +314,97 @@ class CacheStrata:
     chunks as tasks, each worker keeping the strata of the chunks it ran; each later
     evaluation (records_at) as tasks on the worker holding them.  What comes back: the
     radii's ingredients per record, then per evaluation each record's irradiance and
-    gradients (84 bytes)."""
+    gradients (84 bytes).  place_round and records_round do the same for several caches
+    in one round of tasks."""
 
     def __init__(self, backend: ClusterBackend, job, order: int):
         self.backend, self.job, self.order = backend, job, order
         self.shading = None
         self.tasks = []  # (chunks, the worker that ran them), in record order
 
-    def _run(self, submit, groups):
-        """submit(group) → future for each group of chunks; yields (group, values) in
-        group order once all are done (cancel: BakeCancelled)."""
-        backend = self.backend
-        futures = {}
-        for first, group in enumerate(groups):
-            cost = sum(len(chunk.rows) for chunk in group)
-            futures[submit(group, cost)] = (first, group, cost)
-        results = [None] * len(groups)
-        with closing(backend._completed(futures, self.job.should_stop)) as finished:
-            for (first, group, _), values, _ in finished:
-                results[first] = values
-        return results
-
     def place(self, cache, chunks, shading):
-        backend = self.backend
-        client = backend.session.client
-        backend._ship_levels(self.job)
-        self.shading = shading
-        statistics = backend.statistics
-        workers = max(1, len(statistics.workers) - len(statistics.workers_lost))
-        size = max(1, min(CHUNKS_PER_TASK, -(-len(chunks) // (2 * workers))))
-        groups = [chunks[i:i + size] for i in range(0, len(chunks), size)]
-
-        def submit(group, cost):
-            backend.statistics.shipped_bytes += pickled_bytes((group, shading))
-            return client.submit(place_chunks, backend._scene, list(backend._levels), self.order, group, shading,
-                                 key=f"gibake-ic-{backend._key}-{next(backend._number)}", priority=cost, retries=2)
-
-        summaries = []
-        for group, (values, holder) in zip(groups, self._run(submit, groups)):
-            summaries.extend(values)
-            if shading.keep:
-                self.tasks.append((group, holder))
-        return summaries
+        return place_round([(cache, chunks, shading)])[0]
 
     def records(self, cache, level, with_hemisphere):
-        backend = self.backend
-        client = backend.session.client
-        backend._ship_levels(self.job)
-        holders = {id(group): holder for group, holder in self.tasks}
-        groups = [group for group, _ in self.tasks]
+        return records_round([(cache, level, with_hemisphere)])[0]
 
-        def submit(group, cost):
-            radii = [cache.radii[chunk.records] for chunk in group]
-            backend.statistics.shipped_bytes += pickled_bytes((group, radii))
-            return client.submit(chunk_records, backend._scene, list(backend._levels), self.order, group,
-                                 self.shading, level, with_hemisphere, radii,
-                                 key=f"gibake-ic-{backend._key}-{next(backend._number)}", priority=cost, retries=2,
-                                 workers=[holders[id(group)]], allow_other_workers=True)
 
-        parts = []
-        for values, rederived in self._run(submit, groups):
-            parts.extend(values)
-            backend.statistics.strata_rederived += rederived
-        return parts
+def _run_round(backend, job, tasks):
+    """tasks: [(submit(cost) → future, cost)]; their values in order once all are done
+    (cancel: BakeCancelled)."""
+    futures = {submit(cost): (number, cost) for number, (submit, cost) in enumerate(tasks)}
+    results = [None] * len(tasks)
+    with closing(backend._completed(futures, job.should_stop)) as finished:
+        for (number, _), values, _ in finished:
+            results[number] = values
+    return results
+
+
+def place_round(requests):
+    """Placement iterations of caches on the cluster (their `remote` a CacheStrata of one
+    backend), as one round of tasks: requests [(cache, RecordChunks, StrataShading)];
+    returns each request's chunk summaries (TexelIrradianceCache.placed_chunks')."""
+    strata = requests[0][0].remote
+    backend, job = strata.backend, strata.job
+    client = backend.session.client
+    backend._ship_levels(job)
+    statistics = backend.statistics
+    workers = max(1, len(statistics.workers) - len(statistics.workers_lost))
+    chunk_count = sum(len(chunks) for _, chunks, _ in requests)
+    size = max(1, min(CHUNKS_PER_TASK, -(-chunk_count // (2 * workers))))
+    tasks, groups = [], []
+    for number, (cache, chunks, shading) in enumerate(requests):
+        order = cache.remote.order
+        for first in range(0, len(chunks), size):
+            group = chunks[first:first + size]
+
+            def submit(cost, group=group, shading=shading, order=order):
+                statistics.shipped_bytes += pickled_bytes((group, shading))
+                return client.submit(place_chunks, backend._scene, list(backend._levels), order, group, shading,
+                                     key=f"gibake-ic-{backend._key}-{next(backend._number)}", priority=cost,
+                                     retries=2)
+
+            tasks.append((submit, sum(len(chunk.rows) for chunk in group)))
+            groups.append((number, group))
+    summaries = [[] for _ in requests]
+    for (number, group), (values, holder) in zip(groups, _run_round(backend, job, tasks)):
+        cache, _, shading = requests[number]
+        summaries[number].extend(values)
+        cache.remote.shading = shading
+        if shading.keep:
+            cache.remote.tasks.append((group, holder))
+    return summaries
+
+
+def records_round(requests):
+    """Evaluations of caches on the cluster as one round of tasks, each on the worker
+    keeping its chunks: requests [(cache, level, with_hemisphere)] (records_at's);
+    returns each request's (irradiance, rotational, translational) per chunk."""
+    strata = requests[0][0].remote
+    backend, job = strata.backend, strata.job
+    client = backend.session.client
+    backend._ship_levels(job)
+    statistics = backend.statistics
+    tasks, owners = [], []
+    for number, (cache, level, with_hemisphere) in enumerate(requests):
+        remote = cache.remote
+        for group, holder in remote.tasks:
+            def submit(cost, group=group, holder=holder, remote=remote, cache=cache, level=level,
+                       with_hemisphere=with_hemisphere):
+                radii = [cache.radii[chunk.records] for chunk in group]
+                statistics.shipped_bytes += pickled_bytes((group, radii))
+                return client.submit(chunk_records, backend._scene, list(backend._levels), remote.order, group,
+                                     remote.shading, level, with_hemisphere, radii,
+                                     key=f"gibake-ic-{backend._key}-{next(backend._number)}", priority=cost,
+                                     retries=2, workers=[holder], allow_other_workers=True)
+
+            tasks.append((submit, sum(len(chunk.rows) for chunk in group)))
+            owners.append(number)
+    parts = [[] for _ in requests]
+    for number, (values, rederived) in zip(owners, _run_round(backend, job, tasks)):
+        parts[number].extend(values)
+        statistics.strata_rederived += rederived
+    return parts
 
 
 class PbgiRenderer:

@@ -408,6 +408,29 @@ class TexelIrradianceCache:
         the cache (core.methods.ic).  keep: False when the strata are not evaluated again
         (records gathered otherwise: only their radii are wanted).
         """
+        rounds = self.placement_rounds(hit_light, depth, ao_distance, with_hemisphere, keep)
+        summaries = None
+        while True:
+            try:
+                chunks, shading, fraction = rounds.send(summaries)
+            except StopIteration:
+                return
+            if self.remote is None:
+                batches, summaries = self.placed_chunks(chunks, shading, hit_light)
+                if shading.keep:
+                    self.batches.extend(batches)
+            else:
+                with self.stopwatch.part("trace"):  # the workers' tracing and shading, as waited for here
+                    summaries = self.remote.place(self, chunks, shading)
+            yield fraction
+
+    def placement_rounds(self, hit_light=None, depth: int = 0, ao_distance: float = 0.0,
+                         with_hemisphere: bool = False, keep: bool = True):
+        """The wavefront (arguments as place_records_steps') as a coroutine, so that several
+        caches can place their records together (place_together): it yields each
+        iteration's (RecordChunks, StrataShading, fraction of texels covered before it)
+        and is sent back each chunk's (start_offsets, distance radii, raw radii), as
+        placed_chunks returns them."""
         count = len(self.surface.positions)
         if count == 0:
             return
@@ -431,10 +454,11 @@ class TexelIrradianceCache:
                 cell = float(separation.max())
                 keep_point = _choose_separated(self.surface.positions[candidates].astype(np.float64), separation,
                                                cell)
-            self._add_records(candidates[keep_point], shading, hit_light)
+                chunks = self.record_chunks(candidates[keep_point])
+            summaries = yield chunks, shading, float(covered.mean())
+            self._add_records(chunks, summaries)
             self.iterations += 1
             spacing = max(1, spacing // 2)
-            yield float(covered.mean())
 
     def record_chunks(self, rows):
         """The RecordChunks of the next placement iteration's records at texels `rows` (in
@@ -454,19 +478,11 @@ class TexelIrradianceCache:
                             rows[start:start + size], frames[start:start + size], turns[start:start + size])
                 for number, start in enumerate(range(0, count, size))]
 
-    def _add_records(self, rows, shading, hit_light):
-        """Trace the strata of new records at texels `rows` and fix their radii."""
-        with self.stopwatch.part("choose"):
-            chunks = self.record_chunks(rows)
-        if self.remote is None:
-            batches, summaries = self.placed_chunks(chunks, shading, hit_light)
-            if shading.keep:
-                self.batches.extend(batches)
-        else:
-            with self.stopwatch.part("trace"):  # the workers' tracing and shading, as waited for here
-                summaries = self.remote.place(self, chunks, shading)
+    def _add_records(self, chunks, summaries):
+        """Add the records of an iteration's chunks, placed (their summaries), and fix the
+        radii."""
         self.chunks.extend(chunks)
-        self.rays_traced += len(rows) * self.m * self.n
+        self.rays_traced += sum(len(chunk.rows) for chunk in chunks) * self.m * self.n
         columns = self._columns
         first = len(self.raw_radii)
         for chunk, (start_offsets, distance_radii, raw_radii) in zip(chunks, summaries, strict=True):
@@ -628,18 +644,28 @@ class TexelIrradianceCache:
         with_hemisphere)."""
         return self._interpolated(self.records_at(level, hit_light, with_hemisphere))
 
+    def interpolate_records(self, records):
+        """Texel irradiance (k, 3) float32 E interpolated from IrradianceRecords (records_of
+        the chunks' values computed elsewhere)."""
+        return self._interpolated(records)
+
     def records_at(self, level=None, hit_light=None, with_hemisphere: bool = False):
         """core.irradiance_records.IrradianceRecords of the strata's radiance: level None
         (or 0), what placement shaded them with (AO, or ρ · B_0); else ρ · B_level at their
         hits from hit_light (a HitLight holding that level).  with_hemisphere: plus what the
         strata found of the world, emitters and area lights (place_records_steps')."""
-        rows = self.record_texels
         if self.remote is not None:
             with self.stopwatch.part("shade"):  # the workers' re-shading and records, as waited for here
                 parts = self.remote.records(self, level, with_hemisphere)
         else:
             parts = self.batch_records(self.batches, [self.radii[b.records] for b in self.batches], level, hit_light,
                                        with_hemisphere)
+        return self.records_of(parts)
+
+    def records_of(self, parts):
+        """IrradianceRecords of every record from each chunk's (irradiance, rotational,
+        translational) in record order (batch_records')."""
+        rows = self.record_texels
         if parts:
             irradiance, rotational, translational = (np.concatenate(column) for column in zip(*parts))
         else:
@@ -764,6 +790,38 @@ class TexelIrradianceCache:
                                                 batch.hit_v.reshape(-1))
         radiance[batch.dead.reshape(-1)] = 0.0
         return radiance.reshape(*shape, 3).astype(np.float32)
+
+
+def place_together(caches, place_round, **placement):
+    """Place the records of several caches together, iteration by iteration: each
+    cache's next iteration depends only on its own records, so every round sends one
+    iteration of every cache still placing to place_round([(cache, chunks, shading)]) →
+    [each chunk's summaries] per request (a cluster's round trips are then per iteration,
+    not per cache and iteration).  placement: place_records_steps' arguments.  Yields the
+    fraction of the caches' texels covered; the records are those each cache would place
+    alone."""
+    rounds = [cache.placement_rounds(**placement) for cache in caches]
+    texels = np.array([len(cache.surface.positions) for cache in caches], np.float64)
+    covered = np.zeros(len(caches))
+    sent = [None] * len(caches)
+    active = list(range(len(caches)))
+    while active:
+        requests = []
+        for index in active:
+            try:
+                chunks, shading, fraction = rounds[index].send(sent[index])
+            except StopIteration:
+                covered[index] = 1.0
+                continue
+            covered[index] = fraction
+            requests.append((index, chunks, shading))
+        active = [index for index, _, _ in requests]
+        if not requests:
+            return
+        results = place_round([(caches[index], chunks, shading) for index, chunks, shading in requests])
+        for (index, _, _), summaries in zip(requests, results, strict=True):
+            sent[index] = summaries
+        yield float((covered * texels).sum() / max(texels.sum(), 1.0))
 
 
 def record_debug_image(cache: TexelIrradianceCache):

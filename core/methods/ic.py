@@ -112,47 +112,65 @@ class IrradianceCacheMethod(Estimator):
             merged["bounces"] = total.get("bounces", part.get("bounces"))
         return merged
 
-    def _placed_cache(self, job, order, hit_light=None, work=0, with_hemisphere=False, keep=True):
-        """Target `order`'s cache with its records placed (steps); hit_light: the
-        core.gather.HitLight with the direct light as level 0, or None for AO.  work:
-        the texel-passes placement counts for in the progress.  with_hemisphere: the
-        strata also find the world's, emitters' and area lights' share of the direct light
-        (full light whose records interpolate it: `shared` in _gathered).  keep: the
-        strata are evaluated again (not when PBGI gathers the records)."""
+    def _placed_caches(self, job, caches, hit_light=None, with_hemisphere=False, keep=True):
+        """Every target's cache with its records placed (steps), appended to `caches` as
+        (name, cache), the targets placed together (core.irradiance_cache.place_together:
+        on a cluster, one round of tasks per iteration for all of them); hit_light: the
+        core.gather.HitLight with the direct light as level 0, or None for AO.
+        with_hemisphere: the strata also find the world's, emitters' and area lights'
+        share of the direct light (full light whose records interpolate it: `shared` in
+        _gathered).  keep: the strata are evaluated again (not when PBGI gathers the
+        records).  Placement counts for one pass over the texels in the progress."""
         from ..images import safe_file_stem, write_image
-        from ..irradiance_cache import record_debug_image
+        from ..irradiance_cache import place_together, record_debug_image
 
-        s, target = job.settings, job.targets[order]
-        with job.timer.part("trace"):
-            cache = target_cache(job, order)
+        s = job.settings
+        placed = []
+        for order, target in enumerate(job.targets):
+            with job.timer.part("trace"):
+                cache = target_cache(job, order)
+            if job.cluster is not None:
+                # The strata live on the workers, freed when the bake ends (estimate's finally).
+                cache.remote = job.cluster.cache_strata(job, order)
+            caches.append((target.lightmap.name, cache))
+            placed.append(cache)
         if job.cluster is not None:
-            # The strata live on the workers, freed when the bake ends (estimate's finally).
-            cache.remote = job.cluster.cache_strata(job, order)
-        steps = cache.place_records_steps(hit_light, depth=max(0, int(s.bounces) - 1), ao_distance=s.ao_distance,
-                                          with_hemisphere=with_hemisphere, keep=keep)
-        yield from job.follow(steps, f"placing records on {target.lightmap.name}", work)
+            from ..cluster import place_round
+
+            def place(requests):
+                return _timed_round(requests, "trace", place_round)
+        else:
+            def place(requests):
+                out = []
+                for cache, chunks, shading in requests:
+                    batches, summaries = cache.placed_chunks(chunks, shading, hit_light)
+                    if shading.keep:
+                        cache.batches.extend(batches)
+                    out.append(summaries)
+                return out
+
+        steps = place_together(placed, place, hit_light=hit_light, depth=max(0, int(s.bounces) - 1),
+                               ao_distance=s.ao_distance, with_hemisphere=with_hemisphere, keep=keep)
+        yield from job.follow(steps, f"placing records on {job.targets_label}", job.texel_count)
         if s.debug_records:
             with job.timer.part("write"):
                 os.makedirs(s.debug_records, exist_ok=True)
-                write_image(os.path.join(s.debug_records, f"{safe_file_stem(target.lightmap.name, set())}_records.png"),
-                            record_debug_image(cache))
-        return cache
+                for target, cache in zip(job.targets, placed):
+                    write_image(os.path.join(s.debug_records,
+                                             f"{safe_file_stem(target.lightmap.name, set())}_records.png"),
+                                record_debug_image(cache))
+        return placed
 
     def _ao(self, job, caches):
         import numpy as np
 
         job.plan(1)
-        values = []
-        for order, target in enumerate(job.targets):
-            message = f"tracing {target.lightmap.name}"
-            yield job.done(0, message)
-            cache = yield from self._placed_cache(job, order, work=target.texels.count)
-            caches.append((target.lightmap.name, cache))
-            with job.timer.part("trace"):
-                # The AO of the strata is what placement shaded them with.
-                ao = (cache.interpolate_at()[:, 0] / math.pi).astype(np.float32)
-            values.append(np.minimum(ao, 1.0))
-        return values
+        yield job.done(0, f"tracing {job.targets_label}")
+        placed = yield from self._placed_caches(job, caches)
+        with job.timer.part("trace"):
+            # The AO of the strata is what placement shaded them with.
+            irradiance = interpolated(job, placed, None)
+        return [np.minimum((ao[:, 0] / math.pi).astype(np.float32), 1.0) for ao in irradiance]
 
     def _gathered(self, job, caches, bounces):
         """Direct light, then per bounce every target's cache re-shaded and interpolated,
@@ -192,13 +210,15 @@ class IrradianceCacheMethod(Estimator):
                 break
             levels.add(light)
             if not caches:
-                for order, target in enumerate(job.targets):
-                    cache = yield from self._placed_cache(job, order, levels.hit_light, with_hemisphere=shared,
-                                                          keep=not with_pbgi)
-                    caches.append((target.lightmap.name, cache))
+                yield from self._placed_caches(job, caches, levels.hit_light, with_hemisphere=shared,
+                                               keep=not with_pbgi)
             if with_pbgi:
                 # Objects without a lightmap keep their direct light: only records gather.
                 rows = scene.light_vector(light, occluders)
+            else:
+                with job.timer.part("trace"):
+                    irradiance = interpolated(job, [cache for _, cache in caches], bounce - 1, levels.hit_light,
+                                              with_hemisphere=shared)
             indirect = []
             for order, ((_, cache), target) in enumerate(zip(caches, job.targets)):
                 if with_pbgi:
@@ -208,15 +228,41 @@ class IrradianceCacheMethod(Estimator):
                     with job.timer.part("trace"):
                         indirect.append((cache.interpolate_irradiance(math.pi * values) / math.pi).astype(np.float32))
                     continue
-                with job.timer.part("trace"):
-                    irradiance = cache.interpolate_at(bounce - 1, levels.hit_light, with_hemisphere=shared)
-                    indirect.append((irradiance / math.pi).astype(np.float32))
+                indirect.append((irradiance[order] / math.pi).astype(np.float32))
                 yield job.done(target.texels.count, f"bounce {bounce} on {target.lightmap.name}")
             # With `shared`, `indirect` holds the strata's share of the direct light too.
             before, light = light, [d + i for d, i in zip(sampled if shared else direct, indirect)]
             control.add(bounce, before, light, light if s.lighting == "full" else indirect)
         bounces.update(control.report())
         return light if s.lighting == "full" else indirect
+
+
+def interpolated(job, caches, level, hit_light=None, with_hemisphere=False):
+    """Each cache's texel irradiance (k, 3) float32 interpolated from its records at
+    `level` (TexelIrradianceCache.interpolate_at); on a cluster, all caches' records in
+    one round of tasks."""
+    if job.cluster is None:
+        return [cache.interpolate_at(level, hit_light, with_hemisphere) for cache in caches]
+    from ..cluster import records_round
+
+    parts = _timed_round([(cache, level, with_hemisphere) for cache in caches], "shade", records_round)
+    return [cache.interpolate_records(cache.records_of(part)) for cache, part in zip(caches, parts)]
+
+
+def _timed_round(requests, part, run):
+    """run(requests) for requests [(cache, …)], its wall seconds shared out to the caches'
+    stopwatch `part` by their records (the report's cache seconds: the waits for the
+    workers)."""
+    import time
+
+    start = time.perf_counter()
+    results = run(requests)
+    seconds = time.perf_counter() - start
+    weights = [max(1, len(request[1]) if part == "trace" else request[0].record_count) for request in requests]
+    for request, weight in zip(requests, weights):
+        stopwatch = request[0].stopwatch
+        stopwatch.seconds[part] = stopwatch.seconds.get(part, 0.0) + seconds * weight / sum(weights)
+    return results
 
 
 def target_cache(job, order):
