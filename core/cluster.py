@@ -30,6 +30,7 @@ import pickle
 import threading
 import time
 import uuid
+import warnings
 from contextlib import closing
 from dataclasses import dataclass, field
 
@@ -101,7 +102,11 @@ def connect(address: str) -> ClusterSession:
 
         cluster = distributed.LocalCluster(n_workers=count, threads_per_worker=1, processes=True,
                                            dashboard_address=None, silence_logs=logging.ERROR)
-        return ClusterSession(address, distributed.Client(cluster), cluster)
+        client = distributed.Client(cluster)
+        # The bake's own scheduler: no dropping of the shipped data's copies between
+        # passes (ClusterBackend._ship), which every worker reads again.
+        client.amm.stop()
+        return ClusterSession(address, client, cluster)
     try:
         client = distributed.Client(address, timeout=f"{CONNECT_TIMEOUT_SECONDS}s")
     except (OSError, TimeoutError, ValueError) as exc:
@@ -177,12 +182,21 @@ class ClusterBackend:
         self._key = payload.key
 
     def _ship(self, data):
+        """A future of `data` on every worker, for tasks to read: the result of a task that
+        returns it, not scattered data.  A scheduler's active memory manager may drop
+        copies no task is waiting for (the bake's own LocalCluster does not), and
+        scattered data whose last copy dies with its worker is lost, failing every task
+        that reads it; a task's result is computed again from the task, which the
+        scheduler keeps."""
         start = time.perf_counter()
         self.statistics.shipped_bytes += pickled_bytes(data)
-        # To every worker the scheduler has now (the client's own list can still hold a
-        # worker that died, and lack its replacement): data scattered has no lineage, a
-        # copy on each worker is what lets the bake lose one.
-        future = self.session.client.scatter(data, workers=list(self.session.workers()), broadcast=True, hash=False)
+        client = self.session.client
+        with warnings.catch_warnings():
+            warnings.simplefilter("ignore")  # Dask's "large graph" warning: the data travels once, in the task
+            future = client.submit(_shipped, data, key=f"gibake-data-{uuid.uuid4().hex}", pure=False)
+        _distributed().wait(future)
+        # A copy on every worker, so that tasks spread rather than queue where the data is.
+        client.replicate([future])
         self.statistics.ship_seconds += time.perf_counter() - start
         return future
 
@@ -585,6 +599,11 @@ def _worker_address():
         return get_worker().address
     except (ImportError, ValueError):
         return f"pid {os.getpid()}"
+
+
+def _shipped(data):
+    """A task: `data` (ClusterBackend._ship)."""
+    return data
 
 
 def _rays_now(context):
