@@ -212,10 +212,13 @@ class IrradianceCacheMethod(Estimator):
             if not caches:
                 yield from self._placed_caches(job, caches, levels.hit_light, with_hemisphere=shared,
                                                keep=not with_pbgi)
+            irradiance = None
             if with_pbgi:
                 # Objects without a lightmap keep their direct light: only records gather.
                 rows = scene.light_vector(light, occluders)
-            else:
+            elif job.cluster is not None:
+                # Every target's records in one round of tasks; here, target by target
+                # below (progress and cancel between them).
                 with job.timer.part("trace"):
                     irradiance = interpolated(job, [cache for _, cache in caches], bounce - 1, levels.hit_light,
                                               with_hemisphere=shared)
@@ -228,7 +231,10 @@ class IrradianceCacheMethod(Estimator):
                     with job.timer.part("trace"):
                         indirect.append((cache.interpolate_irradiance(math.pi * values) / math.pi).astype(np.float32))
                     continue
-                indirect.append((irradiance[order] / math.pi).astype(np.float32))
+                with job.timer.part("trace"):
+                    values = (irradiance[order] if irradiance is not None else
+                              cache.interpolate_at(bounce - 1, levels.hit_light, with_hemisphere=shared))
+                    indirect.append((values / math.pi).astype(np.float32))
                 yield job.done(target.texels.count, f"bounce {bounce} on {target.lightmap.name}")
             # With `shared`, `indirect` holds the strata's share of the direct light too.
             before, light = light, [d + i for d, i in zip(sampled if shared else direct, indirect)]
