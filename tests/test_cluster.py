@@ -27,16 +27,31 @@ def run_check(mode):
 def test_cluster_bakes_the_local_images_bit_for_bit():
     code, findings = run_check("identical")
     assert code == 0, findings
+    ic_workers = set()
     for case, found in findings.items():
         assert found["identical"], case
-        assert found["workers_used"] == 2, (case, found)  # both workers took part
+        if "-ic" not in case:
+            assert found["workers_used"] == 2, (case, found)  # both workers took part
+            continue
+        # The records were traced and shaded on the workers, those on texels across an edge
+        # or contact outline among them, and their results came back.  (An iteration of
+        # these tiny bakes is often one task: both workers need not take part in each.)
+        ic_tasks = found["task_kinds"].get("ic", {})
+        assert sum(ic_tasks.values()) >= 4, (case, found)
+        assert found["edge_records"] > 0 and found["returned_bytes"] > 0, (case, found)
+        ic_workers |= set(ic_tasks)
+    assert len(ic_workers) == 2, findings
 
 
 def test_a_worker_killed_mid_bake_loses_nothing():
     code, findings = run_check("killed")
     assert code == 0, findings
-    assert findings["killed"] and findings["identical"]
-    assert findings["workers_lost"], findings  # and the report says so
+    for case in ("brute", "ic"):
+        found = findings[case]
+        assert found["killed"] and found["identical"], (case, found)
+        assert found["workers_lost"], (case, found)  # and the report says so
+    # The cache's dead worker kept strata: the bounces made them again elsewhere.
+    assert findings["ic"]["strata_rederived"] > 0, findings
 
 
 def test_stop_request_cancels_the_distributed_bake():
@@ -58,3 +73,23 @@ def test_unreachable_scheduler_fails_at_once(capsys):
     assert "cannot reach the cluster scheduler at tcp://127.0.0.1:9" in err and "Traceback" not in err
     assert run(["bake", sample, "--cluster", "local:0", "--quiet"], with_scene=True) == 2
     assert "local:N needs a number of worker processes" in capsys.readouterr().err
+
+
+def test_scheduler_without_workers_is_a_clear_error(capsys):
+    """A scheduler no worker has joined: one line naming it once WORKER_WAIT_SECONDS have
+    passed, before the .blend is opened, and no traceback."""
+    import distributed
+
+    from gibake.addon.cli import run
+    from gibake.core.cluster import WORKER_WAIT_SECONDS
+
+    sample = os.path.join(HERE, "..", "sample_blends", "room.blend")
+    with distributed.LocalCluster(n_workers=0, processes=False, dashboard_address=None) as empty:
+        start = time.perf_counter()
+        code = run(["bake", sample, "--cluster", empty.scheduler_address, "--out", "/nonexistent/never-made",
+                    "--quiet"], with_scene=True)
+        seconds = time.perf_counter() - start
+    err = capsys.readouterr().err
+    assert code == 2 and seconds < WORKER_WAIT_SECONDS + 4.0, (code, seconds)
+    assert f"the cluster scheduler at {empty.scheduler_address} has no workers" in err
+    assert "Traceback" not in err
