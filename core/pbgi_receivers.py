@@ -119,6 +119,15 @@ def texel_receivers(surface, row_offset=0, contact_states=None, contact_probe=No
             points, normal, geometric, owner, weight = (x[free] for x in (points, normal, geometric, owner, weight))
             partial_rows = rows[states[rows] == PARTIAL]
             free_share[partial_rows] = _free_shares(surface, partial_rows, contact_probe)
+            # A texel across a contact outline bakes its free share × the light of its free
+            # part, as brute force's footprint mean does: the share from the finer probe grid,
+            # the light from the free grid points (their count alone would round the share
+            # to quarters, and the surfels' light, divided by the probed share, would no
+            # longer be the free part's).
+            counts = np.bincount(owner, minlength=len(rows))
+            partial = states[rows][owner] == PARTIAL
+            weight = np.where(partial, free_share[rows][owner] / np.maximum(counts[owner], 1), weight)
+            weight = weight.astype(np.float32)
         parts.append((points.astype(np.float32), normal, geometric, rows[owner], weight))
     positions, normals, geometric, row, weight = (np.concatenate([p[i] for p in parts]) for i in range(5))
     order = np.argsort(row, kind="stable")

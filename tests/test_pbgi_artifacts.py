@@ -64,6 +64,27 @@ def test_contact_neither_leaks_nor_darkens_the_floor_around_a_box():
     assert np.abs(difference).max() < 0.05
 
 
+def test_texels_across_the_contact_outline_bake_their_free_share():
+    """At 20² the box's outline cuts the floor's texels: each bakes its free share × the AO
+    of its free part, as brute force's footprint mean does.  Its 2 × 2 free points alone
+    would round the share to quarters (rms 0.039, max 0.12 against brute force)."""
+    from gibake.core.contact import PARTIAL
+    from gibake.core.texel_rays import contact_states
+
+    instances = box_on_floor()
+    scene, geometry, surfaces = pbgi_scene(instances, 20)
+    ao = scene.split_rows(scene.ambient_occlusion(2.0))
+    reference = brute_ao(instances, 20, 2.0, samples=4096)
+    probe = contact_probe_for(geometry, 0)
+    partial = contact_states(probe, surfaces[0]) == PARTIAL
+    probe.tracer.close()
+    assert partial.sum() >= 16
+    difference = ao[0][partial] - reference[0][partial]
+    # Brute force's own noise at 4096 rays is ~0.007 per texel.
+    assert np.sqrt(np.mean(difference ** 2)) < 0.025
+    assert np.abs(difference).max() < 0.08
+
+
 def test_convex_edges_are_not_over_occluded():
     """The box's top sees only the sky (AO 1 exactly); the floor beside it matches brute
     force: clusters are drawn as the hulls of their pieces, never enlarged disks."""
