@@ -88,7 +88,7 @@ def _common_after_method():
         Setting("direct_samples", "int", 0, "rays per texel for the direct light", minimum=0, maximum=1 << 20,
                 soft_max=4096, unit="rays", lightings=LIGHT_LIGHTINGS, metavar="N", panel="quality",
                 default_text="0: `--samples`, a quarter of them (at least 4) for `indirect`, which only looks it "
-                             "up"),
+                             "up (an eighth with `--method pbgi`, whose surfels average it)"),
         Setting("bounces", "int", 4, "diffuse bounces of indirect light", minimum=0, maximum=1024,
                 lightings=GI_LIGHTINGS, metavar="N", panel="quality", from_scene=FromScene(
                     "diffuse_bounces", "use_scene_bounces", "Scene Bounces",

@@ -63,6 +63,17 @@ def test_indirect_light_matches_brute_force_and_rereads_bounces():
     assert stats["renders"] == 1 + 2  # the first render and the lattice's two refinements
     assert stats["seconds"]["reread"] > 0
     assert stats["bounces"]["traced"] == 3
+    # The direct pass of an indirect bake: an eighth of --samples (128) unless given.
+    assert stats["direct_samples"] == 16
+
+
+def test_direct_samples_given_or_full_light_keep_their_count():
+    from gibake.core.methods.pbgi import direct_pass_samples
+
+    assert direct_pass_samples(BakeSettings(method="pbgi", lighting="indirect", samples=128)) == 16
+    assert direct_pass_samples(BakeSettings(method="pbgi", lighting="indirect", samples=8)) == 4
+    assert direct_pass_samples(BakeSettings(method="pbgi", lighting="indirect", direct_samples=40)) == 40
+    assert direct_pass_samples(BakeSettings(method="pbgi", lighting="full", samples=128)) == 128
 
 
 def test_full_light_is_direct_plus_indirect():

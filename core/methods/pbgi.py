@@ -22,6 +22,11 @@ OCCLUDER_DIRECT_SAMPLES = 16
 RENDER_PASSES = 2.0
 REREAD_PASSES = 0.1
 AO_LATTICE_TOLERANCE = 0.05
+# Share of --samples the direct pass of an `indirect` bake gets when --direct-samples is 0:
+# there it only lights the surfel cloud, and a receiver sees each texel's noise only in its
+# few near surfels (clusters average the rest), so it needs half of what the other
+# methods' lookups take (docs/pbgi.md, Direct light).
+INDIRECT_DIRECT_FRACTION = 0.125
 
 
 def _setting(name, kind, default, help, **kwargs):
@@ -39,6 +44,15 @@ SETTINGS = (
              "is the targets' texel size over this)", minimum=0.0, exclusive_minimum=True, maximum=16.0,
              soft_min=0.25, soft_max=4.0, metavar="D"),
 )
+
+
+def direct_pass_samples(settings) -> int:
+    """Footprint samples per texel of PBGI's direct pass."""
+    from ..settings import INTERMEDIATE_PASS_MIN_SAMPLES
+
+    if settings.lighting == "indirect" and not int(settings.direct_samples):
+        return max(INTERMEDIATE_PASS_MIN_SAMPLES, int(round(settings.samples * INDIRECT_DIRECT_FRACTION)))
+    return settings.texel_samples
 
 
 def pbgi_settings(settings):
@@ -88,6 +102,8 @@ class PointBasedGI(Estimator):
         merged = {name: total[name] + part[name] for name in total
                   if isinstance(total[name], int) and name in part}
         merged["elements_per_receiver"] = total["elements_per_receiver"]
+        if "direct_samples" in total:
+            merged["direct_samples"] = total["direct_samples"]
         merged["seconds"] = {name: round(total["seconds"].get(name, 0.0) + part["seconds"].get(name, 0.0), 6)
                              for name in {**total["seconds"], **part["seconds"]}}
         if "bounces" in total:
@@ -102,7 +118,8 @@ class PointBasedGI(Estimator):
         s = job.settings
         bounces = int(s.bounces)
         job.plan(1 + RENDER_PASSES + REREAD_PASSES * max(0, bounces - 1))
-        direct = yield from job.run_everywhere("direct", "direct light on", samples=s.texel_samples)
+        samples = direct_pass_samples(s)
+        direct = yield from job.run_everywhere("direct", "direct light on", samples=samples)
         scene = yield from pbgi_scene(job)
         occluders = yield from occluder_light(job, scene)
         first = scene.light_vector(direct, occluders)
@@ -119,7 +136,8 @@ class PointBasedGI(Estimator):
             indirect = scene.split_rows(gathered)
             before, light = light, [d + i for d, i in zip(direct, indirect)]
             control.add(bounce, before, light, light if s.lighting == "full" else indirect)
-        job.statistics[self.name] = {**pbgi_statistics(scene), "bounces": control.report()}
+        job.statistics[self.name] = {**pbgi_statistics(scene), "direct_samples": int(samples),
+                                     "bounces": control.report()}
         return light if s.lighting == "full" else indirect
 
 
