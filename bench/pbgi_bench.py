@@ -1,7 +1,7 @@
 """Point-based GI against brute force and the cache: time against error, indirect light and AO.
 
     python -m gibake.bench.pbgi_bench --out bench/results          (what `make bench` runs)
-    python -m gibake.bench.pbgi_bench --resolution 1024 --lighting ao
+    python -m gibake.bench.pbgi_bench --resolution 1024 --reference-samples 256 --quick
 
 The scene is gi_bench's Cornell room (Diffuse BSDF materials, one area light, no world)
 with 8 diffuse bounces (AO within 1 m), exported once (addon.job.BakeJob) and baked through core.bake as
@@ -44,7 +44,8 @@ REFERENCE_SEEDS = (7101, 7102)
 # One curve per entry: label, method, fixed settings, the swept setting and its values.
 CURVES = {
     "indirect": (
-        ("brute", "brute", {}, "samples", (16, 64, 256)),
+        # 512: brute force's time at PBGI's (lower) error is read off a measured curve.
+        ("brute", "brute", {}, "samples", (16, 64, 256, 512)),
         ("ic", "ic", {}, "record_rays", (256, 512, 1024)),
         ("pbgi Ω", "pbgi", {}, "max_solid_angle", (0.3, 0.1, 0.03)),
         ("pbgi raster", "pbgi", {}, "raster_resolution", (6, 12)),
@@ -56,6 +57,15 @@ CURVES = {
         ("pbgi Ω", "pbgi", {}, "max_solid_angle", (0.3, 0.1, 0.03)),
         ("pbgi raster", "pbgi", {}, "raster_resolution", (6, 12)),
     ),
+}
+# --quick (for 1024², where the full curves take an hour here): the target's two runs and
+# their neighbours.
+QUICK = {
+    "indirect": (("brute", "brute", {}, "samples", (64, 256)),
+                 ("ic", "ic", {}, "record_rays", (512,)),
+                 ("pbgi Ω", "pbgi", {}, "max_solid_angle", (0.3,))),
+    "ao": (("brute", "brute", {}, "samples", (256, 1024)),
+           ("pbgi Ω", "pbgi", {}, "max_solid_angle", (0.3,))),
 }
 TARGET_SPEEDUP = 3.0
 TARGET_BRUTE_SAMPLES = 256
@@ -129,9 +139,9 @@ def measure(pixels, ref, noise, mask, lighting):
             "bias": float(d.sum() / ref[..., :channels][mask].sum())}
 
 
-def run_curves(scene, lighting, resolution, threads, repeats, ref, noise, mask):
+def run_curves(scene, lighting, resolution, threads, repeats, ref, noise, mask, curves=CURVES):
     points = []
-    for label, method, fixed, swept, values in CURVES[lighting]:
+    for label, method, fixed, swept, values in curves[lighting]:
         for value in values:
             points.append((label, method, {**fixed, swept: value}))
     # Warm-up: imports and numba caches, at a small resolution.
@@ -214,13 +224,15 @@ def main(argv=None):
     parser.add_argument("--threads", type=int, default=0, help="default: all cores")
     parser.add_argument("--repeats", type=int, default=2)
     parser.add_argument("--out", default=os.path.join(common.ROOT, "bench", "results"))
+    parser.add_argument("--quick", action="store_true", help="only the target's runs and their neighbours")
     args = parser.parse_args(argv)
     os.makedirs(args.out, exist_ok=True)
     scene = export(args.resolution)
     for lighting in args.lighting:
         ref, noise, mask = reference(scene, lighting, args.resolution, args.reference_samples, args.threads,
                                      os.path.join(args.out, "pbgi_reference"))
-        runs = run_curves(scene, lighting, args.resolution, args.threads, args.repeats, ref, noise, mask)
+        runs = run_curves(scene, lighting, args.resolution, args.threads, args.repeats, ref, noise, mask,
+                          QUICK if args.quick else CURVES)
         lines = table(runs, lighting, args.resolution, noise)
         entry = target(runs, lighting)
         if entry is not None:
