@@ -73,9 +73,11 @@ AUTO_MIN_RADIUS_FRACTION = 0.015
 # more rays per record in both time and error (docs/design_notes.md, Irradiance cache).
 WEIGHT_RADIUS_SCALE = 1.0
 # Strata per record chunk (whole records; the work item of placement and of every bounce,
-# on the tracer's pool or as a cluster's task, one random stream for its hits): small
-# enough that an iteration of a few hundred records spreads over a pool or a cluster.
-CHUNK_STRATA = 16_384
+# on the tracer's pool or as a cluster's task, one random stream for its hits).  Preparing
+# a chunk's hits runs a chain of ever smaller ray batches, one per bounce depth, each with
+# fixed costs of its own: chunks must be large enough to outweigh them, and small enough
+# that an iteration of a few hundred records still spreads over a pool or a cluster.
+CHUNK_STRATA = 65_536
 # Hit distances below R_min are raised to it in the translational gradient: its 1/d
 # terms then stay bounded near walls and corners, where noisy strata an R_min away would
 # otherwise swing every texel the record reaches (docs/design_notes.md, Irradiance cache).
@@ -505,7 +507,12 @@ class TexelIrradianceCache:
         float32, raw radii (b,) float32: the distance radii limited by the gradient of the
         radiance)]) per chunk.  hit_light: as place_records_steps' (None for AO)."""
         with self.stopwatch.part("trace"):
-            batches = [self._traced_chunk(chunk) for chunk in chunks]
+            if len(chunks) > 1:
+                # Chunk by chunk on the pool, each traced on its thread: their setup in NumPy
+                # then runs beside the other chunks' rays instead of between them.
+                batches = self.pool.map_in_order(lambda chunk: self._traced_chunk(chunk, parallel=False), chunks)
+            else:
+                batches = [self._traced_chunk(chunk) for chunk in chunks]
         with self.stopwatch.part("shade"):
             if shading.with_hemisphere and not hit_light.hemisphere.is_empty:
                 for batch in batches:
@@ -525,7 +532,7 @@ class TexelIrradianceCache:
             summaries.append((batch.start_offsets, batch.distance_radii, self._limited_radii(batch)))
         return batches, summaries
 
-    def _traced_chunk(self, chunk):
+    def _traced_chunk(self, chunk, parallel=True):
         """A RecordChunk's _StrataBatch: its strata drawn and traced (on the tracer's pool),
         those below the surface found, the raw radii of their hit distances."""
         rng = work_item_rng_at(self.seed, self.stream, record_placement_item(chunk.iteration),
@@ -558,7 +565,7 @@ class TexelIrradianceCache:
             start_offsets[edge] = (starts.reshape(len(edge), m * n, 3).astype(np.float64).mean(axis=1)
                                    - surface.positions[rows[edge]])
         flat_d = directions.reshape(-1, 3)
-        triangle, distance, u, v = self.tracer.intersect(flat_o, flat_d, UNBOUNDED, parallel=True)
+        triangle, distance, u, v = self.tracer.intersect(flat_o, flat_d, UNBOUNDED, parallel=parallel)
         shape = (len(rows), m, n)
         triangle = triangle.reshape(shape).astype(np.int32)
         distance = np.where(triangle >= 0, distance.reshape(shape), np.inf).astype(np.float32)
