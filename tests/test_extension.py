@@ -188,11 +188,17 @@ def test_enabling_loads_no_heavy_module():
     assert "LOADED []" in done.stdout.splitlines(), done.stdout[-2000:] + done.stderr[-2000:]
 
 
-def test_direct_light_bake_from_the_operator(registered):
+def sun_lit_scene():
+    """build_scene() with a sun in it: (scene, the sun object)."""
     scene = build_scene()
     sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    sun.data.energy = 2.0
     scene.collection.objects.link(sun)
+    return scene, sun
+
+
+def test_direct_light_bake_from_the_operator(registered):
+    scene, sun = sun_lit_scene()
+    sun.data.energy = 2.0
     scene.world = None  # the sun alone (a new world's grey colour would add its own light)
     scene.gibake.lighting = "DIRECT"
     assert bpy.ops.gibake.bake() == {"FINISHED"}
@@ -206,9 +212,7 @@ def test_direct_light_bake_from_the_operator(registered):
 
 
 def test_full_light_bake_uses_the_scene_bounces(registered):
-    scene = build_scene()
-    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    scene.collection.objects.link(sun)
+    scene, _ = sun_lit_scene()
     scene.world = None
     before = scene_signature()
     scene.gibake.lighting = "FULL"
@@ -240,9 +244,7 @@ def test_full_light_bake_uses_the_scene_bounces(registered):
 def test_irradiance_cache_settings_from_the_panel(registered):
     from gibake.addon.settings import settings_from_panel
 
-    scene = build_scene()
-    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    scene.collection.objects.link(sun)
+    scene, _ = sun_lit_scene()
     ui = scene.gibake
     ui.lighting, ui.method = "INDIRECT", "IC"
     ui.record_rays, ui.direct_samples, ui.kappa = 400, 16, 1.5
@@ -264,9 +266,7 @@ def test_point_based_gi_settings_from_the_panel(registered):
     indirect light off the boxes on the floor, AO in [0, 1]."""
     from gibake.addon.settings import settings_from_panel
 
-    scene = build_scene()
-    sun = bpy.data.objects.new("Sun", bpy.data.lights.new("Sun", "SUN"))
-    scene.collection.objects.link(sun)
+    scene, _ = sun_lit_scene()
     ui = scene.gibake
     ui.lighting, ui.method = "INDIRECT", "PBGI"
     ui.max_solid_angle, ui.raster_resolution, ui.surfel_density = 0.2, 6, 2.0
