@@ -210,6 +210,17 @@ def concat_receivers(parts):
                        ("positions", "normals", "geometric", "row", "weight")))
 
 
+def on_texel_plane(positions, normals, t, q, size, expected):
+    """(n,) bool: texels q lie on texels t's plane (normals to LATTICE_COSINE, offsets
+    within LATTICE_PLANE_TEXELS × size) within LATTICE_DISTANCE_SLACK × `expected` of
+    them.  positions, normals: (k, 3) float64; t, q: (n,) int64; size, expected: (n,)."""
+    n = normals[t]
+    d = positions[q] - positions[t]
+    return ((np.einsum("ij,ij->i", n, normals[q]) >= LATTICE_COSINE)
+            & (np.abs(np.einsum("ij,ij->i", n, d)) <= LATTICE_PLANE_TEXELS * size)
+            & (np.linalg.norm(d, axis=1) <= LATTICE_DISTANCE_SLACK * expected))
+
+
 def flat_footprints(texels, surface):
     """(k,) bool texels whose footprint lies on one plane: wholly inside their triangle, or
     across an edge to a coplanar triangle of the same chart (a quad's diagonal), seen from
@@ -242,11 +253,7 @@ def flat_footprints(texels, surface):
             q[valid] = index[r[valid] * width + c[valid]]
             ok &= q >= 0
             q = np.maximum(q, 0)
-            n = normals[candidates]
-            d = positions[q] - positions[candidates]
-            ok &= np.einsum("ij,ij->i", n, normals[q]) >= LATTICE_COSINE
-            ok &= np.abs(np.einsum("ij,ij->i", n, d)) <= LATTICE_PLANE_TEXELS * size
-            ok &= np.linalg.norm(d, axis=1) <= LATTICE_DISTANCE_SLACK * math.hypot(dc, dr) * size
+            ok &= on_texel_plane(positions, normals, candidates, q, size, math.hypot(dc, dr) * size)
     out = inside.copy()
     out[candidates[ok]] = True
     return out
@@ -353,12 +360,9 @@ class TexelLattice:
             if not has.any():
                 continue
             t, q = texels[has], corners[has, slot]
-            same = np.einsum("ij,ij->i", self.normals[t], self.normals[q]) >= LATTICE_COSINE
-            offset = np.abs(np.einsum("ij,ij->i", self.normals[t], self.positions[q] - self.positions[t]))
             size = np.maximum(self.texel_size[t], 1e-30)
             expected = stride * size * np.where(kind[has] == 2, np.sqrt(2.0), 1.0)
-            distance = np.linalg.norm(self.positions[q] - self.positions[t], axis=1)
-            good = same & (offset <= LATTICE_PLANE_TEXELS * size) & (distance <= LATTICE_DISTANCE_SLACK * expected)
+            good = on_texel_plane(self.positions, self.normals, t, q, size, expected)
             ok[np.flatnonzero(has)[~good]] = False
         # Agreement of the corners' values.
         used = corners >= 0
