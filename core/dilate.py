@@ -6,18 +6,7 @@ read the background and seams show.  Each pass fills every empty texel that has 
 """
 
 import numpy as np
-
-_NEIGHBOURS = [(-1, -1), (-1, 0), (-1, 1), (0, -1), (0, 1), (1, -1), (1, 0), (1, 1)]
-
-
-def _shifted(array, dy, dx):
-    """array shifted by (dy, dx) with zero fill: out[y, x] = array[y + dy, x + dx]."""
-    out = np.zeros_like(array)
-    h, w = array.shape[:2]
-    ys, yd = (slice(dy, h), slice(0, h - dy)) if dy >= 0 else (slice(0, h + dy), slice(-dy, h))
-    xs, xd = (slice(dx, w), slice(0, w - dx)) if dx >= 0 else (slice(0, w + dx), slice(-dx, w))
-    out[yd, xd] = array[ys, xs]
-    return out
+from numba import njit
 
 
 def dilate(values, mask, margin: int):
@@ -29,16 +18,47 @@ def dilate(values, mask, margin: int):
     """
     values = np.array(values, dtype=np.float32, copy=True)
     filled = np.array(mask, dtype=bool, copy=True)
-    for _ in range(max(0, int(margin))):
-        total = np.zeros_like(values)
-        weight = np.zeros(filled.shape, dtype=np.float32)
-        masked = values * filled[..., None]
-        for dy, dx in _NEIGHBOURS:
-            total += _shifted(masked, dy, dx)
-            weight += _shifted(filled.astype(np.float32), dy, dx)
-        grow = (~filled) & (weight > 0)
-        if not grow.any():
-            break
-        values[grow] = total[grow] / weight[grow, None]
-        filled |= grow
+    if values.ndim != 3 or values.shape[:2] != filled.shape:
+        raise ValueError(f"dilate needs (h, w, c) values and an (h, w) mask, got {values.shape} and {filled.shape}")
+    if int(margin) > 0 and values.size:
+        _dilate_passes(values, filled, int(margin))
     return values, filled
+
+
+@njit(cache=True, nogil=True)
+def _dilate_passes(values, filled, margin):
+    """dilate's passes, in place.  A pass reads only what the passes before it filled (its
+    own texels are written when it ends), and sums each texel's neighbours in float32 in
+    the order (dy, dx) = (−1, −1), (−1, 0), … (1, 1): the same sums and quotients as the
+    array form, shifted copies of the image added in that order."""
+    h, w, c = values.shape
+    rows = np.empty(h * w, np.int64)
+    grown = np.empty((h * w, c), np.float32)
+    total = np.empty(c, np.float32)
+    for _ in range(margin):
+        count = 0
+        for y in range(h):
+            for x in range(w):
+                if filled[y, x]:
+                    continue
+                weight = np.float32(0.0)
+                total[:] = 0.0
+                for yy in range(y - 1, y + 2):
+                    for xx in range(x - 1, x + 2):
+                        if (yy == y and xx == x) or yy < 0 or yy >= h or xx < 0 or xx >= w or not filled[yy, xx]:
+                            continue
+                        weight += np.float32(1.0)
+                        for k in range(c):
+                            total[k] += values[yy, xx, k]
+                if weight > 0.0:
+                    rows[count] = y * w + x
+                    for k in range(c):
+                        grown[count, k] = np.float32(total[k] / weight)
+                    count += 1
+        if count == 0:
+            break
+        for i in range(count):
+            y, x = rows[i] // w, rows[i] % w
+            filled[y, x] = True
+            for k in range(c):
+                values[y, x, k] = grown[i, k]

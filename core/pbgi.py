@@ -37,6 +37,7 @@ from dataclasses import dataclass, field
 from functools import partial
 
 import numpy as np
+from numba import njit
 
 from .dilate import dilate
 from .pbgi_points import TargetTexels, build_surfel_cloud, texel_spacing
@@ -44,7 +45,7 @@ from .pbgi_raster import (DEFAULT_MAX_SOLID_ANGLE, DEFAULT_NEAR_RADII, DEFAULT_N
                           micro_buffer, radiance_table, render_range, reread_range, world_table)
 from .pbgi_receivers import (MIN_FREE_SHARE, Receivers, TexelLattice, concat_receivers, flat_footprints,
                              interior_texels, occluder_receivers, texel_receivers)
-from .pbgi_tree import DEFAULT_LEAF_SIZE, DEFAULT_MODE, build_tree, kernel_arrays, node_radiance, tree_surfel_radiance
+from .pbgi_tree import DEFAULT_LEAF_SIZE, DEFAULT_MODE, build_tree, kernel_arrays, node_colours
 from .scheduler import WorkItem, WorkPool, default_thread_count, run_work
 
 # Receivers per work item: a few milliseconds each, many items per core for balance.
@@ -126,6 +127,50 @@ class PbgiStats:
     renders: int = 0
 
 
+@dataclass
+class CoveredFill:
+    """How surfel_light fills one target's covered texels: dilation by COVERED_FILL_TEXELS
+    from its free texels, within the window of the texels it reads (a covered texel's value
+    depends on no texel farther than COVERED_FILL_TEXELS from it, so the window's result
+    there is the whole image's).
+
+    window: (y0, y1, x0, x1) of the texel image; mask (y1 − y0, x1 − x0) bool, its free
+    texels; source_pixels / source_rows (s,) int64: the free texels in it (flat index in
+    the window, light row); covered_pixels / covered_rows (c,) int64 the same for the
+    covered texels."""
+
+    window: tuple
+    mask: np.ndarray
+    source_pixels: np.ndarray
+    source_rows: np.ndarray
+    covered_pixels: np.ndarray
+    covered_rows: np.ndarray
+
+    @classmethod
+    def of(cls, texels, free, start):
+        """texels: core.texels.TexelSet; free (k,) bool; start: its first light row."""
+        y, x = np.divmod(np.asarray(texels.texel_index, np.int64), texels.width)
+        covered = np.flatnonzero(~free)
+        margin = COVERED_FILL_TEXELS
+        y0, y1 = max(int(y[covered].min()) - margin, 0), min(int(y[covered].max()) + margin + 1, texels.height)
+        x0, x1 = max(int(x[covered].min()) - margin, 0), min(int(x[covered].max()) + margin + 1, texels.width)
+        inside = (y >= y0) & (y < y1) & (x >= x0) & (x < x1)
+        source = np.flatnonzero(free & inside)
+        pixel = (y - y0) * (x1 - x0) + (x - x0)
+        mask = np.zeros((y1 - y0) * (x1 - x0), bool)
+        mask[pixel[source]] = True
+        return cls((y0, y1, x0, x1), mask.reshape(y1 - y0, x1 - x0), pixel[source], start + source, pixel[covered],
+                   start + covered)
+
+    def apply(self, out):
+        """Fill the covered rows of out (rows, 3) float32 in place."""
+        y0, y1, x0, x1 = self.window
+        image = np.zeros(((y1 - y0) * (x1 - x0), 3), np.float32)
+        image[self.source_pixels] = out[self.source_rows]
+        image, _ = dilate(image.reshape(y1 - y0, x1 - x0, 3), self.mask, COVERED_FILL_TEXELS)
+        out[self.covered_rows] = image.reshape(-1, 3)[self.covered_pixels]
+
+
 class PbgiScene:
     """Cloud, tree, hemicube and receivers of one bake (see the module doc); build it with
     PbgiScene.build."""
@@ -133,16 +178,18 @@ class PbgiScene:
     def __init__(self, cloud, tree, buffer, receivers, settings, threads=None, pool=None):
         self.cloud = cloud
         self.tree = tree
+        self._tree_surfels = None  # (rows, albedo, emission) of the surfels in tree order, once asked for
         self.buffer = buffer
         self.receivers = receivers
         self.settings = settings
         self.pool = pool  # core.scheduler.WorkPool the renders run on (None: one of their own)
         self.threads = int(pool.threads if pool is not None else (threads or default_thread_count()))
         self.row_scale = np.ones(cloud.row_count, np.float32)  # radiance per unit of a row's value
-        self.covered_fill = []  # (target number, TexelSet, (k,) bool free texels) with covered texels
+        self.covered_fill = []  # CoveredFill per target with covered texels
         self.lattices = []  # (target number, TexelLattice, TexelSurface, ContactProbe) still to refine
         self.lattice_steps = []  # core.pbgi_receivers.LatticeStep, in order
-        self.records = None  # (offsets (r + 1,), ids (e,) int32, weights (e,) float32)
+        self._record_parts = None  # [(counts, ids, weights)] of each render work item kept, in order
+        self._records = None  # the parts joined (records)
         self.occluder_count = 0  # receivers [0, occluder_count) are occluder surfels
         self.target_surfaces = []  # per target: (TexelSurface, contact states or None, ContactProbe or None)
         self.progress = None  # callable(done receivers, receivers of this render), or None
@@ -193,7 +240,7 @@ class PbgiScene:
             row_scale[start:start + len(free_share)] = np.where(free, 1.0 / np.maximum(free_share, 1e-6), 1.0)
             covered_rows[start:start + len(free_share)] = ~free
             if not free.all():
-                covered_fill.append((number, targets[number].texels, free))
+                covered_fill.append(CoveredFill.of(targets[number].texels, free, start))
         t2 = time.perf_counter()
         tree = build_tree(cloud, settings.cluster_mode, settings.leaf_size, int(settings.tree_bits),
                           hidden=covered_rows[cloud.light_row])
@@ -240,18 +287,8 @@ class PbgiScene:
         texels wholly under another object (whose surfels can still stick out from under
         it by up to half a texel) the mean of their uncovered neighbours'."""
         out = np.asarray(light, np.float32) * self.row_scale[:, None]
-        for number, texels, free in self.covered_fill:
-            start = self.cloud.target_row_offsets[number]
-            rows = slice(start, start + texels.count)
-            res = texels.width
-            image = np.zeros((res * texels.height, 3), np.float32)
-            image[texels.texel_index] = out[rows]
-            mask = np.zeros(res * texels.height, bool)
-            mask[texels.texel_index[free]] = True
-            image, _ = dilate(image.reshape(texels.height, res, 3), mask.reshape(texels.height, res),
-                              COVERED_FILL_TEXELS)
-            covered = np.flatnonzero(~free)
-            out[start + covered] = image.reshape(-1, 3)[texels.texel_index[covered]]
+        for fill in self.covered_fill:
+            fill.apply(out)
         return out
 
     # ----------------------------------------------------------------- gathering
@@ -321,7 +358,7 @@ class PbgiScene:
         points, _ = texel_receivers(surface, 0, states, probe, self.settings.edge_points, wanted)
         values = yield from self._render(points, *self._radiance(light, with_emission), world, should_stop)
         out = np.zeros((len(surface.positions), 3))
-        np.add.at(out, points.row, values * points.weight[:, None])
+        _add_weighted_rows(points.row, points.weight, np.ascontiguousarray(values, np.float64), out)
         return out[texels].astype(np.float32)
 
     def irradiance_at(self, positions, normals, light, with_emission=False, world=None, geometric=None,
@@ -396,18 +433,25 @@ class PbgiScene:
     def _radiance(self, light, with_emission):
         """(node colours, surfel radiance in tree order) of surfels radiating albedo ×
         light[row] (+ their emission): what a render or a re-read shades with."""
-        radiance = self.cloud.radiance(self.surfel_light(light), with_emission)
-        return node_radiance(self.tree, radiance), tree_surfel_radiance(self.tree, radiance)
+        if self._tree_surfels is None:
+            order = self.tree.order
+            self._tree_surfels = (self.cloud.light_row[order], self.cloud.albedo[order], self.cloud.emission[order])
+        rows, albedo, emission = self._tree_surfels
+        # SurfelCloud.radiance, in tree order.
+        surfel = albedo * self.surfel_light(light)[rows]
+        if with_emission:
+            surfel += emission
+        return node_colours(self.tree, surfel), surfel
 
     def _rows(self, values):
         """Per-receiver (r, c) values → (rows, c) float32 by the receivers' weights, then
         the lattice's interpolation."""
-        values = np.asarray(values, np.float64)
+        values = np.ascontiguousarray(values, np.float64)
         out = np.zeros((self.cloud.row_count, values.shape[1]))
         count = min(len(values), self.receivers.count)
-        np.add.at(out, self.receivers.row[:count], values[:count] * self.receivers.weight[:count, None])
+        _add_weighted_rows(self.receivers.row[:count], self.receivers.weight[:count], values[:count], out)
         for step in self.lattice_steps:
-            out[step.rows] = np.einsum("kc,kcj->kj", step.weights, out[step.corners])
+            _interpolate_rows(step.rows, step.corners, step.weights, out)
         return out.astype(np.float32)
 
     def _items(self, count):
@@ -468,18 +512,28 @@ class PbgiScene:
         return (light + world_e) / math.pi
 
     def _append_records(self, results):
-        counts = np.concatenate([c for c, _, _ in results])
-        ids = np.concatenate([i for _, i, _ in results])
-        weights = np.concatenate([w for _, _, w in results])
-        if self.records is None:
-            offsets = np.concatenate([[0], np.cumsum(counts)]).astype(np.int64)
-            self.records = (offsets, ids, weights)
-        else:
-            old_offsets, old_ids, old_weights = self.records
-            offsets = np.concatenate([old_offsets, old_offsets[-1] + np.cumsum(counts)]).astype(np.int64)
-            self.records = (offsets, np.concatenate([old_ids, ids]), np.concatenate([old_weights, weights]))
-        self.stats.elements_seen = int(self.records[0][-1])
-        self.stats.record_bytes = int(sum(a.nbytes for a in self.records))
+        # Kept as parts and joined once, when first re-read: each render round would
+        # otherwise copy every round's weights before it again.
+        if self._record_parts is None:
+            self._record_parts = []
+        self._record_parts.extend(results)
+        self.stats.elements_seen += sum(len(ids) for _, ids, _ in results)
+        self.stats.record_bytes = int(8 * (sum(len(c) for c, _, _ in self._record_parts) + 1)
+                                      + 8 * self.stats.elements_seen)
+
+    @property
+    def records(self):
+        """What each receiver saw: (offsets (r + 1,) int64, ids (e,) int32, weights (e,)
+        float32), receiver i's elements at [offsets[i], offsets[i + 1]); None until a
+        render keeps them."""
+        if self._record_parts is None:
+            return None
+        if len(self._record_parts) > 1 or self._records is None:
+            parts = self._record_parts
+            counts, ids, weights = (np.concatenate([part[k] for part in parts]) for k in range(3))
+            self._record_parts = [(counts, ids, weights)]  # the parts' memory goes
+            self._records = (np.concatenate([[0], np.cumsum(counts)]).astype(np.int64), ids, weights)
+        return self._records
 
     def _records_fit(self):
         """Whether the receivers' weights are likely to fit in the budget, from a bound on
@@ -505,6 +559,34 @@ class PbgiScene:
         yield from self._map(item, rec.count, should_stop)
         self.stats.seconds["reread"] = self.stats.seconds.get("reread", 0.0) + time.perf_counter() - t0
         return light / math.pi
+
+
+@njit(cache=True, nogil=True)
+def _add_weighted_rows(rows, weights, values, out):
+    """out[rows[i]] += weights[i] · values[i] (rows (r,) int64, weights (r,) float32,
+    values (r, c) float64), in receiver order: a texel's points add up the same way
+    whatever the thread count."""
+    for i in range(rows.shape[0]):
+        w = np.float64(weights[i])
+        for k in range(values.shape[1]):
+            out[rows[i], k] += values[i, k] * w
+
+
+@njit(cache=True, nogil=True)
+def _interpolate_rows(rows, corners, weights, out):
+    """One core.pbgi_receivers.LatticeStep: out[rows[i]] = Σ_c weights[i, c] ·
+    out[corners[i, c]], every corner read before any row of the step is written."""
+    k, c = corners.shape
+    values = np.zeros((k, out.shape[1]))
+    for i in range(k):
+        for j in range(c):
+            w = np.float64(weights[i, j])
+            if w != 0.0:
+                for ch in range(out.shape[1]):
+                    values[i, ch] += w * out[corners[i, j], ch]
+    for i in range(k):
+        for ch in range(out.shape[1]):
+            out[rows[i], ch] = values[i, ch]
 
 
 def drain(steps):

@@ -458,11 +458,71 @@ def _polygon_areas(verts, count):
     """(p,) float64 areas of planar polygons (p, 7, 3) with count (p,) corners."""
     if not len(count):
         return np.zeros(0)
-    total = np.zeros((len(count), 3))
-    for i in range(1, MAX_POLYGON_CORNERS - 1):
-        inside = count > i + 1
-        total[inside] += np.cross(verts[inside, i] - verts[inside, 0], verts[inside, i + 1] - verts[inside, 0])
-    return 0.5 * np.linalg.norm(total, axis=1)
+    return _fan_areas(np.ascontiguousarray(verts, np.float64), np.asarray(count, np.int64))
+
+
+@njit(cache=True, nogil=True)
+def _fan_areas(verts, count):
+    """_polygon_areas: half the length of the fan's summed cross products (the vector
+    area), so a polygon's area does not depend on the corner the fan starts from."""
+    out = np.zeros(verts.shape[0])
+    for p in range(verts.shape[0]):
+        tx, ty, tz = 0.0, 0.0, 0.0
+        for i in range(1, count[p] - 1):
+            ax = verts[p, i, 0] - verts[p, 0, 0]
+            ay = verts[p, i, 1] - verts[p, 0, 1]
+            az = verts[p, i, 2] - verts[p, 0, 2]
+            bx = verts[p, i + 1, 0] - verts[p, 0, 0]
+            by = verts[p, i + 1, 1] - verts[p, 0, 1]
+            bz = verts[p, i + 1, 2] - verts[p, 0, 2]
+            tx += ay * bz - az * by
+            ty += az * bx - ax * bz
+            tz += ax * by - ay * bx
+        out[p] = 0.5 * np.sqrt(tx * tx + ty * ty + tz * tz)
+    return out
+
+
+@njit(cache=True, nogil=True)
+def _centroids_and_radii(verts, count):
+    """(centroids (p, 3) float64, radii (p,) float64) of planar convex polygons (p, 7, 3)
+    with count (p,) corners: the area centroid (the fan's triangle centroids weighted by
+    their areas; the corners' mean for a polygon of no area) and the farthest corner's
+    distance from it."""
+    n = verts.shape[0]
+    centroid = np.zeros((n, 3))
+    radii = np.zeros(n)
+    for p in range(n):
+        m = count[p]
+        weight = 0.0
+        for i in range(1, m - 1):
+            ax = verts[p, i, 0] - verts[p, 0, 0]
+            ay = verts[p, i, 1] - verts[p, 0, 1]
+            az = verts[p, i, 2] - verts[p, 0, 2]
+            bx = verts[p, i + 1, 0] - verts[p, 0, 0]
+            by = verts[p, i + 1, 1] - verts[p, 0, 1]
+            bz = verts[p, i + 1, 2] - verts[p, 0, 2]
+            cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+            area = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
+            for k in range(3):
+                centroid[p, k] += area * (verts[p, 0, k] + verts[p, i, k] + verts[p, i + 1, k]) / 3.0
+            weight += area
+        if weight > 0.0:
+            for k in range(3):
+                centroid[p, k] /= weight
+        else:
+            for k in range(3):
+                total = 0.0
+                for i in range(m):
+                    total += verts[p, i, k]
+                centroid[p, k] = total / m
+        far = 0.0
+        for i in range(m):
+            d = 0.0
+            for k in range(3):
+                d += (verts[p, i, k] - centroid[p, k]) ** 2
+            far = max(far, d)
+        radii[p] = np.sqrt(far)
+    return centroid, radii
 
 
 def _assemble(geometry, parts, row_count, target_row_offsets):
@@ -477,23 +537,10 @@ def _assemble(geometry, parts, row_count, target_row_offsets):
                                                                      "area", "light_row"))
     flip = np.concatenate([np.full(len(p["area"]), p["flip"]) for p in parts])
     two_sided = np.concatenate([np.broadcast_to(p["two_sided"], len(p["area"])) for p in parts])
-    n = len(area)
     slot = np.arange(MAX_POLYGON_CORNERS)[None, :] < count[:, None]
-    corner_sum = (verts * slot[..., None]).sum(axis=1)
-    # Area centroid: for the pieces' convex polygons, the fan-weighted mean of triangle centroids.
-    centroid = np.zeros((n, 3))
-    weight = np.zeros(n)
-    for i in range(1, MAX_POLYGON_CORNERS - 1):
-        inside = count > i + 1
-        tri_area = 0.5 * np.linalg.norm(np.cross(verts[inside, i] - verts[inside, 0],
-                                                 verts[inside, i + 1] - verts[inside, 0]), axis=1)
-        centroid[inside] += tri_area[:, None] * (verts[inside, 0] + verts[inside, i] + verts[inside, i + 1]) / 3.0
-        weight[inside] += tri_area
-    centroid = np.where(weight[:, None] > 0.0, centroid / np.maximum(weight, 1e-300)[:, None],
-                        corner_sum / count[:, None])
+    centroid, radii = _centroids_and_radii(np.ascontiguousarray(verts, np.float64), count.astype(np.int64))
     normals = geometry.geometric_normals[scene_tri].astype(np.float64)
     normals = np.where(flip[:, None], -normals, normals)
-    radii = np.sqrt((((verts - centroid[:, None, :]) ** 2).sum(axis=2) * slot).max(axis=1))
     offsets = np.concatenate([[0], np.cumsum(count)]).astype(np.int64)
     polygon_vertices = verts[slot].astype(np.float32)
     # Albedo and emission at the piece's centroid (Embree convention: weights of corners 1, 2).

@@ -194,7 +194,13 @@ def node_radiance(tree: SurfelTree, surfel_radiance):
     'mean' the area-weighted mean, 'bins' the mean per normal bin, 'sh' power coefficients.
 
     surfel_radiance: (n, 3) float32 per surfel in *cloud* order (SurfelCloud.radiance)."""
-    radiance = np.ascontiguousarray(np.asarray(surfel_radiance, np.float32)[tree.order])
+    return node_colours(tree, tree_surfel_radiance(tree, surfel_radiance))
+
+
+def node_colours(tree: SurfelTree, tree_radiance):
+    """node_radiance of surfel radiance already in tree order: (n, 3) float32
+    (tree_surfel_radiance).  Returns (m, C, 3) float32."""
+    radiance = np.ascontiguousarray(tree_radiance, np.float32)
     out = np.zeros((tree.node_count, COLOURS[tree.mode], 3), np.float32)
     _node_colours(tree.first_child, tree.child_count, tree.start, tree.count, tree.normals, tree.cluster_areas,
                   radiance, tree.mode, out)
