@@ -196,6 +196,33 @@ def test_recorded_bounces_equal_rendered_bounces():
     np.testing.assert_allclose(out[0], out[1], rtol=1e-5, atol=1e-7)
 
 
+def test_covered_texels_take_the_whole_image_dilation_within_their_window():
+    from types import SimpleNamespace
+
+    from gibake.core.dilate import dilate
+    from gibake.core.pbgi import COVERED_FILL_TEXELS, CoveredFill
+
+    rng = np.random.default_rng(11)
+    width, height, start = 20, 16, 7
+    texel_index = np.flatnonzero(rng.random(width * height) < 0.8)  # the rest: outside every chart
+    texels = SimpleNamespace(texel_index=texel_index, width=width, height=height, count=len(texel_index))
+    y, x = np.divmod(texel_index, width)
+    free = ~((y >= 5) & (y < 9) & (x >= 6) & (x < 12) & (rng.random(len(texel_index)) < 0.9))
+    light = rng.random((start + len(texel_index) + 3, 3)).astype(np.float32)
+    image = np.zeros((width * height, 3), np.float32)
+    image[texel_index] = light[start:start + len(texel_index)]
+    mask = np.zeros(width * height, bool)
+    mask[texel_index[free]] = True
+    whole, _ = dilate(image.reshape(height, width, 3), mask.reshape(height, width), COVERED_FILL_TEXELS)
+    fill = CoveredFill.of(texels, free, start)
+    assert fill.mask.size < width * height  # a window, not the image
+    out = light.copy()
+    fill.apply(out)
+    covered = np.flatnonzero(~free)
+    assert np.array_equal(out[start + covered], whole.reshape(-1, 3)[texel_index[covered]])
+    assert np.array_equal(np.delete(out, start + covered, axis=0), np.delete(light, start + covered, axis=0))
+
+
 def test_lattice_interpolates_only_where_light_is_smooth():
     """AO of a floor round a box on the lattice of every 4th texel: most of the open floor
     interpolated, the result within 1 % of rendering every texel (near the box, where AO

@@ -94,6 +94,37 @@ def test_dilation_grows_by_margin_and_keeps_baked_values():
     assert out[4, 4, 0] == np.float32(0.7) and np.all(out[~filled] == 0)
 
 
+def _dilated_by_rule(values, mask, margin):
+    """Each pass: every empty texel with a filled 8-neighbour takes their mean (float64)."""
+    values, filled = values.astype(np.float64), mask.copy()
+    h, w = mask.shape
+    for _ in range(margin):
+        grown = {}
+        for y in range(h):
+            for x in range(w):
+                if filled[y, x]:
+                    continue
+                near = [values[yy, xx] for yy in range(max(y - 1, 0), min(y + 2, h))
+                        for xx in range(max(x - 1, 0), min(x + 2, w)) if filled[yy, xx]]
+                if near:
+                    grown[y, x] = np.mean(near, axis=0)
+        for (y, x), value in grown.items():
+            values[y, x], filled[y, x] = value, True
+    return values, filled
+
+
+def test_dilation_takes_the_mean_of_the_neighbours_filled_by_earlier_passes():
+    rng = np.random.default_rng(5)
+    values = rng.random((13, 11, 3)).astype(np.float32)
+    mask = rng.random((13, 11)) < 0.15
+    for margin in (1, 2, 3):
+        out, filled = dilate(values, mask, margin)
+        expected, expected_filled = _dilated_by_rule(values, mask, margin)
+        assert np.array_equal(filled, expected_filled) and filled.sum() > mask.sum()
+        assert np.allclose(out[filled], expected[filled], rtol=1e-6, atol=0)
+        assert np.array_equal(out[mask], values[mask]) and np.all(out[~filled] == values[~filled])
+
+
 def test_exr_round_trip_keeps_orientation(tmp_path):
     pixels = np.zeros((4, 6, 4), np.float32)
     pixels[0, 0] = (1, 0, 0, 1)  # row 0 = v 0 = bottom
