@@ -461,6 +461,19 @@ def _polygon_areas(verts, count):
     return _fan_areas(np.ascontiguousarray(verts, np.float64), np.asarray(count, np.int64))
 
 
+@njit(inline="always")
+def _fan_cross(verts, p, i):
+    """(v_i − v_0) × (v_{i+1} − v_0) of polygon p (verts (p, 7, 3)): twice the vector area
+    of its fan's triangle i."""
+    ax = verts[p, i, 0] - verts[p, 0, 0]
+    ay = verts[p, i, 1] - verts[p, 0, 1]
+    az = verts[p, i, 2] - verts[p, 0, 2]
+    bx = verts[p, i + 1, 0] - verts[p, 0, 0]
+    by = verts[p, i + 1, 1] - verts[p, 0, 1]
+    bz = verts[p, i + 1, 2] - verts[p, 0, 2]
+    return ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+
+
 @njit(cache=True, nogil=True)
 def _fan_areas(verts, count):
     """_polygon_areas: half the length of the fan's summed cross products (the vector
@@ -469,15 +482,10 @@ def _fan_areas(verts, count):
     for p in range(verts.shape[0]):
         tx, ty, tz = 0.0, 0.0, 0.0
         for i in range(1, count[p] - 1):
-            ax = verts[p, i, 0] - verts[p, 0, 0]
-            ay = verts[p, i, 1] - verts[p, 0, 1]
-            az = verts[p, i, 2] - verts[p, 0, 2]
-            bx = verts[p, i + 1, 0] - verts[p, 0, 0]
-            by = verts[p, i + 1, 1] - verts[p, 0, 1]
-            bz = verts[p, i + 1, 2] - verts[p, 0, 2]
-            tx += ay * bz - az * by
-            ty += az * bx - ax * bz
-            tz += ax * by - ay * bx
+            cx, cy, cz = _fan_cross(verts, p, i)
+            tx += cx
+            ty += cy
+            tz += cz
         out[p] = 0.5 * np.sqrt(tx * tx + ty * ty + tz * tz)
     return out
 
@@ -495,13 +503,7 @@ def _centroids_and_radii(verts, count):
         m = count[p]
         weight = 0.0
         for i in range(1, m - 1):
-            ax = verts[p, i, 0] - verts[p, 0, 0]
-            ay = verts[p, i, 1] - verts[p, 0, 1]
-            az = verts[p, i, 2] - verts[p, 0, 2]
-            bx = verts[p, i + 1, 0] - verts[p, 0, 0]
-            by = verts[p, i + 1, 1] - verts[p, 0, 1]
-            bz = verts[p, i + 1, 2] - verts[p, 0, 2]
-            cx, cy, cz = ay * bz - az * by, az * bx - ax * bz, ax * by - ay * bx
+            cx, cy, cz = _fan_cross(verts, p, i)
             area = 0.5 * np.sqrt(cx * cx + cy * cy + cz * cz)
             for k in range(3):
                 centroid[p, k] += area * (verts[p, 0, k] + verts[p, i, k] + verts[p, i + 1, k]) / 3.0
