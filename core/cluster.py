@@ -361,9 +361,6 @@ class CacheStrata:
         self.shading = None
         self.tasks = []  # (chunks, the worker that ran them), in record order
 
-    def place(self, cache, chunks, shading):
-        return place_round([(cache, chunks, shading)])[0]
-
     def records(self, cache, level, with_hemisphere):
         return records_round([(cache, level, with_hemisphere)])[0]
 
@@ -394,6 +391,7 @@ def place_round(requests):
     tasks, groups = [], []
     for number, (cache, chunks, shading) in enumerate(requests):
         order = cache.remote.order
+        cache.remote.shading = shading
         for first in range(0, len(chunks), size):
             group = chunks[first:first + size]
 
@@ -409,7 +407,6 @@ def place_round(requests):
     for (number, group), (values, holder) in zip(groups, _run_round(backend, job, tasks)):
         cache, _, shading = requests[number]
         summaries[number].extend(values)
-        cache.remote.shading = shading
         if shading.keep:
             cache.remote.tasks.append((group, holder))
     return summaries

@@ -262,11 +262,10 @@ class TexelIrradianceCache:
 
     surface: core.texels.TexelSurface (k texels); texels: its core.texels.TexelSet;
     resolution: texels per side.  What the strata carry (irradiance or AO) is
-    place_records_steps' choice; records_at and interpolate_at evaluate them.  remote:
+    placement_rounds' choice; records_at and interpolate_at evaluate them.  remote:
     None, or where the strata live and their work runs instead of this machine's pool
-    (core.cluster.CacheStrata: place(cache, chunks, shading) → each chunk's
-    (start_offsets, distance radii, raw radii); records(cache, level, with_hemisphere) →
-    each chunk's (irradiance, rotational, translational)).
+    (core.cluster.CacheStrata, placed by core.cluster.place_round; records(cache, level,
+    with_hemisphere) → each chunk's (irradiance, rotational, translational)).
     """
 
     def __init__(self, tracer, surface, texels, resolution: int, settings: CacheSettings, seed: int = 0,
@@ -396,9 +395,12 @@ class TexelIrradianceCache:
             _, weight_sums, _ = grid.query(self.surface.positions, self.surface.shading_normals, self.epsilons, False)
         return (weight_sums > 0.0) | (self.free_fraction == 0.0)
 
-    def place_records_steps(self, hit_light=None, depth: int = 0, ao_distance: float = 0.0,
-                            with_hemisphere: bool = False, keep: bool = True):
-        """Wavefront placement, as steps (fraction of texels covered yielded).
+    def placement_rounds(self, hit_light=None, depth: int = 0, ao_distance: float = 0.0,
+                         with_hemisphere: bool = False, keep: bool = True):
+        """Wavefront placement as a coroutine, so that several caches can place their
+        records together (place_together): it yields each iteration's (RecordChunks,
+        StrataShading, fraction of texels covered before it) and is sent back each chunk's
+        (start_offsets, distance radii, raw radii), as placed_chunks returns them.
 
         hit_light: a core.gather.HitLight holding the direct light as level 0: the strata
         carry ρ · B_0 at their hits, which are prepared for levels up to `depth`
@@ -410,29 +412,6 @@ class TexelIrradianceCache:
         the cache (core.methods.ic).  keep: False when the strata are not evaluated again
         (records gathered otherwise: only their radii are wanted).
         """
-        rounds = self.placement_rounds(hit_light, depth, ao_distance, with_hemisphere, keep)
-        summaries = None
-        while True:
-            try:
-                chunks, shading, fraction = rounds.send(summaries)
-            except StopIteration:
-                return
-            if self.remote is None:
-                batches, summaries = self.placed_chunks(chunks, shading, hit_light)
-                if shading.keep:
-                    self.batches.extend(batches)
-            else:
-                with self.stopwatch.part("trace"):  # the workers' tracing and shading, as waited for here
-                    summaries = self.remote.place(self, chunks, shading)
-            yield fraction
-
-    def placement_rounds(self, hit_light=None, depth: int = 0, ao_distance: float = 0.0,
-                         with_hemisphere: bool = False, keep: bool = True):
-        """The wavefront (arguments as place_records_steps') as a coroutine, so that several
-        caches can place their records together (place_together): it yields each
-        iteration's (RecordChunks, StrataShading, fraction of texels covered before it)
-        and is sent back each chunk's (start_offsets, distance radii, raw radii), as
-        placed_chunks returns them."""
         count = len(self.surface.positions)
         if count == 0:
             return
@@ -505,7 +484,7 @@ class TexelIrradianceCache:
         """RecordChunks traced and shaded (their hits prepared, the tracer's pool sharing
         the work): ([_StrataBatch], [(start_offsets (b, 3) float32, distance radii (b,)
         float32, raw radii (b,) float32: the distance radii limited by the gradient of the
-        radiance)]) per chunk.  hit_light: as place_records_steps' (None for AO)."""
+        radiance)]) per chunk.  hit_light: as placement_rounds' (None for AO)."""
         with self.stopwatch.part("trace"):
             if len(chunks) > 1:
                 # Chunk by chunk on the pool, each traced on its thread: their setup in NumPy
@@ -531,6 +510,14 @@ class TexelIrradianceCache:
             batch.hit_u = batch.hit_v = batch.directions = batch.origins = None  # shaded: not read again
             summaries.append((batch.start_offsets, batch.distance_radii, self._limited_radii(batch)))
         return batches, summaries
+
+    def place_here(self, chunks, shading: StrataShading, hit_light=None):
+        """placed_chunks on this machine, its batches kept for records_at when
+        shading.keep; returns the chunks' summaries (what placement_rounds is sent)."""
+        batches, summaries = self.placed_chunks(chunks, shading, hit_light)
+        if shading.keep:
+            self.batches.extend(batches)
+        return summaries
 
     def _traced_chunk(self, chunk, parallel=True):
         """A RecordChunk's _StrataBatch: its strata drawn and traced (on the tracer's pool),
@@ -660,7 +647,7 @@ class TexelIrradianceCache:
         """core.irradiance_records.IrradianceRecords of the strata's radiance: level None
         (or 0), what placement shaded them with (AO, or ρ · B_0); else ρ · B_level at their
         hits from hit_light (a HitLight holding that level).  with_hemisphere: plus what the
-        strata found of the world, emitters and area lights (place_records_steps')."""
+        strata found of the world, emitters and area lights (placement_rounds')."""
         if self.remote is not None:
             with self.stopwatch.part("shade"):  # the workers' re-shading and records, as waited for here
                 parts = self.remote.records(self, level, with_hemisphere)
@@ -804,7 +791,7 @@ def place_together(caches, place_round, **placement):
     cache's next iteration depends only on its own records, so every round sends one
     iteration of every cache still placing to place_round([(cache, chunks, shading)]) →
     [each chunk's summaries] per request (a cluster's round trips are then per iteration,
-    not per cache and iteration).  placement: place_records_steps' arguments.  Yields the
+    not per cache and iteration).  placement: placement_rounds' arguments.  Yields the
     fraction of the caches' texels covered; the records are those each cache would place
     alone."""
     rounds = [cache.placement_rounds(**placement) for cache in caches]

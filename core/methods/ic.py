@@ -141,13 +141,7 @@ class IrradianceCacheMethod(Estimator):
                 return _timed_round(requests, "trace", place_round)
         else:
             def place(requests):
-                out = []
-                for cache, chunks, shading in requests:
-                    batches, summaries = cache.placed_chunks(chunks, shading, hit_light)
-                    if shading.keep:
-                        cache.batches.extend(batches)
-                    out.append(summaries)
-                return out
+                return [cache.place_here(chunks, shading, hit_light) for cache, chunks, shading in requests]
 
         steps = place_together(placed, place, hit_light=hit_light, depth=max(0, int(s.bounces) - 1),
                                ao_distance=s.ao_distance, with_hemisphere=with_hemisphere, keep=keep)
