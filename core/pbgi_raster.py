@@ -91,6 +91,8 @@ ADJACENT_SLACK = 0.05
 # World cube map of the environment: texels per face side, sub-samples per texel side.
 WORLD_TABLE_SIZE = 32
 WORLD_TABLE_SUBSAMPLES = 4
+# What _render_receivers stopped for (render_range grows it and goes on).
+GROW_NONE, GROW_CUT, GROW_STACK, GROW_RECORD = 0, 1, 2, 3
 
 
 @dataclass
@@ -659,6 +661,57 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
     receiver in order, the elements it saw (see NODE_SLOTS) with weight > 0; empty
     unless record.
     """
+    stack = np.empty(4096, np.int64)
+    cut_i = np.empty((1024, 3), np.int64)  # kind, index, id
+    cut_f = np.empty((1024, 6))  # depth, direction (3, local), solid angle, above (0/1)
+    order = np.empty(1024, np.int64)
+    spare = np.empty(1024, np.int64)
+    keys = np.empty(1024, np.int64)
+    rec_ids = np.empty(1 << 16 if record else 0, np.int32)
+    rec_w = np.empty(1 << 16 if record else 0, np.float32)
+    counts = np.zeros(stop - start, np.int64)
+    r, filled = start, 0
+    while True:
+        r, filled, grow = _render_receivers(
+            r, start, stop, filled, rec_pos, rec_normal, rec_geometric, tree_nodes, tree_surfels, tree_polygons, mode,
+            res, face_offset, pixel_direction, pixel_weight, max_solid_angle, near_solid_angle, near_radii,
+            ao_distance, colours, surfel_radiance, world_radiance, world_size, record, out_light, out_world,
+            out_covered, stack, cut_i, cut_f, order, spare, keys, counts, rec_ids, rec_w)
+        if grow == GROW_NONE:
+            break
+        if grow == GROW_CUT:
+            cap = 2 * cut_i.shape[0]
+            cut_i = np.empty((cap, 3), np.int64)
+            cut_f = np.empty((cap, 6))
+            order = np.empty(cap, np.int64)
+            spare = np.empty(cap, np.int64)
+            keys = np.empty(cap, np.int64)
+        elif grow == GROW_STACK:
+            stack = np.empty(2 * stack.shape[0], np.int64)
+        else:
+            size = 2 * rec_ids.shape[0]
+            while size < filled + cut_i.shape[0]:
+                size *= 2
+            rec_ids = _grow_i32(rec_ids, size)
+            rec_w = _grow_f32(rec_w, size)
+    return counts, rec_ids[:filled].copy(), rec_w[:filled].copy()
+
+
+@njit(cache=True, nogil=True)
+def _render_receivers(first, start, stop, filled, rec_pos, rec_normal, rec_geometric, tree_nodes, tree_surfels,
+                      tree_polygons, mode, res, face_offset, pixel_direction, pixel_weight, max_solid_angle,
+                      near_solid_angle, near_radii, ao_distance, colours, surfel_radiance, world_radiance, world_size,
+                      record, out_light, out_world, out_covered, stack, cut_i, cut_f, order, spare, keys, counts,
+                      rec_ids, rec_w):
+    """render_range's receivers [first, stop) of its range [start, stop), with its scratch
+    arrays (the cut's stack, cut_i, cut_f, order, spare, keys) and its record (counts per
+    receiver of the range, rec_ids / rec_w filled up to `filled`).
+
+    Returns (r, filled, grow): where it stopped and what must grow before it goes on from
+    r (GROW_NONE once r == stop).  No array is reassigned here, so none is growing inside
+    the receiver loop: numba counts references (atomic updates) at every use of an array
+    variable that a loop may reassign, and those uses are per pixel and per element.
+    """
     (first_child, child_count, node_start, node_count, centroid, radius, node_area, coeffs, box_lo, box_hi,
      flat_bins) = tree_nodes
     s_pos, s_normal, s_area, s_radius, poly_offsets, poly_vertices = tree_surfels
@@ -670,13 +723,7 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
     taken = np.zeros(pixels)
     layer = np.zeros((pixels, 6))
     element_box = np.empty(6)
-    stack = np.empty(4096, np.int64)
-    cap = 1024
-    cut_i = np.empty((cap, 3), np.int64)  # kind, index, id
-    cut_f = np.empty((cap, 6))  # depth, direction (3, local), solid angle, above (0/1)
-    order = np.empty(cap, np.int64)
-    spare = np.empty(cap, np.int64)
-    keys = np.empty(cap, np.int64)
+    cap = cut_i.shape[0]
     bucket_count = np.zeros(SORT_RADIX + 1, np.int64)
     local = np.empty((16, 3))
     poly0 = np.empty((32, 3))
@@ -689,14 +736,10 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
     rb = np.empty(32)
     sa = np.empty(32)
     sb = np.empty(32)
-    rec_ids = np.empty(1 << 16 if record else 0, np.int32)
-    rec_w = np.empty(1 << 16 if record else 0, np.float32)
-    counts = np.zeros(stop - start, np.int64)
-    filled = 0
     shade = colours.shape[0] > 0
     has_world = world_radiance.shape[0] > 0
     ao = ao_distance < np.inf
-    for r in range(start, stop):
+    for r in range(first, stop):
         px, py, pz = np.float64(rec_pos[r, 0]), np.float64(rec_pos[r, 1]), np.float64(rec_pos[r, 2])
         nx, ny, nz = np.float64(rec_normal[r, 0]), np.float64(rec_normal[r, 1]), np.float64(rec_normal[r, 2])
         (tx, ty, tz), (bx, by, bz) = _frame(nx, ny, nz)
@@ -746,12 +789,7 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
                 ly = (cx * bx + cy * by + cz * bz) * inv
                 lz = height * inv
                 if cut + 7 > cap:
-                    cap *= 2
-                    cut_i = _grow_rows_i(cut_i, cap)
-                    cut_f = _grow_rows_f(cut_f, cap)
-                    order = np.empty(cap, np.int64)
-                    spare = np.empty(cap, np.int64)
-                    keys = np.empty(cap, np.int64)
+                    return r, filled, GROW_CUT
                 for q in range(node_polygons[node], node_polygons[node + 1]):
                     c0 = corner_offsets[q]
                     b = polygon_bin[q]
@@ -780,7 +818,7 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
                 continue
             if first_child[node] >= 0:
                 if top + child_count[node] > stack.shape[0]:
-                    stack = _grow_i(stack, 2 * stack.shape[0] + child_count[node])
+                    return r, filled, GROW_STACK
                 for c in range(first_child[node], first_child[node] + child_count[node]):
                     stack[top] = c
                     top += 1
@@ -805,12 +843,7 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
                 solid = s_area[i] * facing / (d2 * d)
                 near = solid > near_solid_angle or d < near_radii * sr
                 if cut + 1 > cap:
-                    cap *= 2
-                    cut_i = _grow_rows_i(cut_i, cap)
-                    cut_f = _grow_rows_f(cut_f, cap)
-                    order = np.empty(cap, np.int64)
-                    spare = np.empty(cap, np.int64)
-                    keys = np.empty(cap, np.int64)
+                    return r, filled, GROW_CUT
                 inv = 1.0 / d
                 cut_i[cut, 1], cut_i[cut, 2] = i, NODE_SLOTS * m_nodes + i
                 cut_f[cut, 0] = d
@@ -831,6 +864,8 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
                     cut_f[cut, 4] = solid
                     cut_f[cut, 5] = 1.0 if above else 0.0
                 cut += 1
+        if record and filled + cut > rec_ids.shape[0]:
+            return r, filled, GROW_RECORD  # every element of the cut may be seen
         # 2. Front to back.
         _depth_order(cut_f, cut, bucket_count, order, keys, spare)
         light_r, light_g, light_b = 0.0, 0.0, 0.0
@@ -877,9 +912,6 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
                 light_g += w * cg
                 light_b += w * cb
             if record:
-                if filled == rec_ids.shape[0]:
-                    rec_ids = _grow_i32(rec_ids, 2 * filled)
-                    rec_w = _grow_f32(rec_w, 2 * filled)
                 rec_ids[filled] = element
                 rec_w[filled] = w
                 filled += 1
@@ -909,7 +941,7 @@ def render_range(start, stop, rec_pos, rec_normal, rec_geometric, tree_nodes, tr
         out_covered[r] = covered
         out_light[r, 0], out_light[r, 1], out_light[r, 2] = light_r, light_g, light_b
         out_world[r, 0], out_world[r, 1], out_world[r, 2] = wr, wg, wb
-    return counts, rec_ids[:filled].copy(), rec_w[:filled].copy()
+    return stop, filled, GROW_NONE
 
 
 @njit(inline="always")
@@ -1002,13 +1034,6 @@ def _world_texel(x, y, z, size):
 
 
 @njit(cache=True)
-def _grow_i(a, size):
-    out = np.empty(size, a.dtype)
-    out[:a.shape[0]] = a
-    return out
-
-
-@njit(cache=True)
 def _grow_i32(a, size):
     out = np.empty(size, np.int32)
     out[:a.shape[0]] = a
@@ -1018,20 +1043,6 @@ def _grow_i32(a, size):
 @njit(cache=True)
 def _grow_f32(a, size):
     out = np.empty(size, np.float32)
-    out[:a.shape[0]] = a
-    return out
-
-
-@njit(cache=True)
-def _grow_rows_i(a, size):
-    out = np.empty((size, a.shape[1]), np.int64)
-    out[:a.shape[0]] = a
-    return out
-
-
-@njit(cache=True)
-def _grow_rows_f(a, size):
-    out = np.empty((size, a.shape[1]))
     out[:a.shape[0]] = a
     return out
 
