@@ -58,8 +58,9 @@ test-all: $(STAMP)
 stress: $(STAMP)
 	GIBAKE_FUZZ_EXAMPLES=200 $(PY) -m pytest -q -m stress tests
 
-# AO, full GI, indirect GI (the irradiance cache's target), cached AO and full light at
-# 256² with denoising (bench/results/gi_reference/ caches the GI references between runs).
+# AO, full GI, indirect GI (the irradiance cache's target), cached AO, full light at 256²
+# with denoising, point-based GI and adaptive sampling (bench/results/*_reference/ cache
+# the references between runs).
 bench: $(STAMP)
 	$(PY) -m gibake.bench.full_light_bench --out bench/results
 	$(PY) -m gibake.bench.ao_bench --out bench/results
@@ -67,6 +68,7 @@ bench: $(STAMP)
 	$(PY) -m gibake.bench.gi_bench --out bench/results --lighting indirect --scenes cornell --resolution 128
 	$(PY) -m gibake.bench.ic_ao_bench --out bench/results
 	$(PY) -m gibake.bench.pbgi_bench --out bench/results
+	$(PY) -m gibake.bench.adaptive_bench --out bench/results
 
 bench-gi: $(STAMP)
 	$(PY) -m gibake.bench.gi_bench --out bench/results

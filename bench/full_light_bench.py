@@ -27,10 +27,8 @@ diffuse bounces), every surface a Diffuse BSDF, both bakers on one shared unwrap
 5. Targets: with denoising, Cycles' 1024-sample relative RMSE reached ≥ 20× faster than
    Cycles' (extrapolated) 1024-sample time, by a run whose blurred relative RMSE is ≤ 3 %
    and mean within 1 %; without denoising, ic ≥ 2× faster than brute at brute's
-   128-sample relative RMSE (time interpolated on ic's log–log front).  With
-   --adaptive-courtyard, brute force with and without adaptive sampling on the courtyard
-   (when core has the setting): ≥ 1.5× at equal error (reference: brute force itself,
-   two seeds at ADAPTIVE_REFERENCE_SAMPLES).
+   128-sample relative RMSE (time interpolated on ic's log–log front).  Adaptive
+   sampling's target (the courtyard) is bench/adaptive_bench.py's.
 
 Outputs: a table on stdout, <out>/full_light_bench.json and <out>/full_light_bench.png.
 """
@@ -80,11 +78,9 @@ GIBAKE_RUNS = (
 QUICK_RUNS = (GIBAKE_RUNS[1], GIBAKE_RUNS[5])
 TARGET_DENOISED_VS_CYCLES = 20.0
 TARGET_IC_VS_BRUTE = 2.0
-TARGET_ADAPTIVE = 1.5
 IC_ANCHOR_SAMPLES = 128
 BLURRED_LIMIT = 0.03
 BIAS_LIMIT = 0.01
-ADAPTIVE_REFERENCE_SAMPLES = 2048
 
 log = Logger("full_light_bench")
 
