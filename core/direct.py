@@ -329,7 +329,8 @@ def direct_light_pass(tracer, surface, lights, world, samples: int, seed: int = 
     cosine_samples = samples if not split or hemisphere_samples is None else max(1, min(samples, hemisphere_samples))
 
     def bake_item(index):
-        item = rays.item_rays(index, UNBOUNDED, with_normals=True, with_lifts=smooth_shaded, with_contact=True)
+        item = rays.item_rays(index, UNBOUNDED, with_normals=True, with_lifts=smooth_shaded, with_contact=True,
+                              window=window)
         texels, origins, directions, lengths, rng, ray_normals = item[:6]
         lifts = item[6] if smooth_shaded else None
         n = texels.stop - texels.start
@@ -339,8 +340,8 @@ def direct_light_pass(tracer, surface, lights, world, samples: int, seed: int = 
         per, cosine_here, first = samples, cosine_samples, 0
         rows = texels
         if window is not None:
-            rows, local, _, (origins, directions, lengths, ray_normals, lifts, blocked_start) = window.select(
-                index, texels, samples, (origins, directions, lengths, ray_normals, lifts, blocked_start))
+            local = window.local_rows(index, texels)
+            rows = texels.start + local
             n, per, first = len(local), window.count, window.first
             cosine_here = max(0, min(per, cosine_samples - first))
             if first > 0:

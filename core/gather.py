@@ -393,14 +393,13 @@ def final_gather_pass(hit_light: HitLight, surface, level: int, samples: int, se
     with_sky = hemisphere is not None and not hemisphere.is_empty
 
     def bake_item(index):
-        item = rays.item_rays(index, UNBOUNDED, with_normals=with_sky)
+        item = rays.item_rays(index, UNBOUNDED, with_normals=with_sky, window=window)
         texels, origins, directions, lengths, rng = item[:5]
         ray_normals = item[5] if with_sky else None
         n = texels.stop - texels.start
         per = samples
         if window is not None:
-            _, local, _, (origins, directions, lengths, ray_normals) = window.select(
-                index, texels, samples, (origins, directions, lengths, ray_normals))
+            local = window.local_rows(index, texels)
             n, per = len(local), window.count
             if window.first > 0:
                 rng = work_item_rng(seed, refinement_stream(stream), index)

@@ -54,7 +54,7 @@ def _rotated_frame(nx, ny, nz, c, s):
 def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, barycentrics, bary_axes,
                         corners, corner_normals, rotations, direction_pool, jitter_pool, direction_choice,
                         jitter_choice, distance, out_origins, out_directions, out_distances, out_normals,
-                        out_lifts):
+                        out_lifts, rows, first, stop):
     """Origins over each texel's footprint, cosine directions in its frame, ray lengths.
 
     Per texel i (n texels, s rays each):
@@ -79,10 +79,14 @@ def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, b
     An origin moves the offset centre within the face's plane, to a footprint point inside
     the triangle: for edge texels, jitter is drawn again (other pool patterns) until the
     point is inside, as Cycles' bake does.
+
+    rows (m,) int64, first, stop: only rays [first, stop) of texels `rows` are made (the
+    same rays as in a full call), written m · (stop − first) in that order; the outputs
+    then have that many rows (adaptive sampling's windows, core.texel_rays.RayWindow).
     """
-    n = centres.shape[0]
-    s = direction_pool.shape[1]
-    for i in range(n):
+    count = stop - first
+    for row in range(rows.shape[0]):
+        i = rows[row]
         pd = direction_choice[i]
         pj = jitter_choice[i]
         # Per-texel values in locals: the compiler cannot prove the output arrays do not
@@ -100,8 +104,8 @@ def fill_footprint_rays(centres, axes, frames, ground_normals, tilted, inside, b
         want_normals = out_normals.shape[0] > 0
         want_lifts = out_lifts.shape[0] > 0
         pool_size = jitter_pool.shape[0]
-        base = i * s
-        for j in range(s):
+        base = row * count - first
+        for j in range(first, stop):
             r = base + j
             jx = jitter_pool[pj, j, 0]
             jy = jitter_pool[pj, j, 1]
@@ -181,6 +185,7 @@ def warm_up():
         np.zeros((1, 1, 3), np.float32), np.zeros((1, 1, 2), np.float32), np.zeros(1, np.int64),
         np.zeros(1, np.int64), np.float32(1.0), np.zeros((1, 3), np.float32), np.zeros((1, 3), np.float32),
         np.zeros(1, np.float32), np.zeros((0, 3), np.float32), np.zeros((1, 3), np.float32),
+        np.zeros(1, np.int64), 0, 1,
     )
     smooth_surface_lifts(f33, f33, f3, np.zeros((1, 3)), np.zeros((1, 3)))
     return time.perf_counter() - start

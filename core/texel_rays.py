@@ -109,7 +109,7 @@ class TexelRays:
 
     def _buffers(self, size):
         scratch = self._scratch
-        if getattr(scratch, "size", 0) < size:
+        if getattr(scratch, "size", -1) < size:
             scratch.origins = np.empty((size, 3), np.float32)
             scratch.directions = np.empty((size, 3), np.float32)
             scratch.lengths = np.empty(size, np.float32)
@@ -119,12 +119,14 @@ class TexelRays:
         return (scratch.origins[:size], scratch.directions[:size], scratch.lengths[:size], scratch.normals[:size],
                 scratch.lifts[:size])
 
-    def item_rays(self, index, distance, with_normals=False, with_lifts=False, with_contact=False):
+    def item_rays(self, index, distance, with_normals=False, with_lifts=False, with_contact=False, window=None):
         """Rays of work item `index`: (texels slice, origins (n·s, 3), directions (n·s, 3),
         lengths (n·s,) = distance or SKIP_DISTANCE, rng for any further sampling), then with
         `with_normals` each ray's shading normal (n·s, 3), with `with_lifts` each ray's
         shadow-terminator lift (n·s, 3) (core.shadow_terminator; zero on flat texels), and
         with `with_contact` (n·s,) bool: the ray's footprint point touches another object.
+        With a RayWindow, only its rays of its texels (window.local_rows): m · window.count
+        rows instead of n · s, the same rays as those rows of the whole item's.
 
         SKIP_DISTANCE marks both a direction below the geometric surface and a start in
         contact: the first blocks only that ray, the second every light at that point.
@@ -138,23 +140,29 @@ class TexelRays:
         frames, rotations = randomly_rotated_frames(surface.shading_normals[texels], rng, return_rotations=True)
         direction_choice = rng.integers(0, DIRECTION_POOL_SIZE, n)
         jitter_choice = rng.integers(0, len(self.jitter_pool), n)
-        origins, directions, lengths, normals, lifts = self._buffers(n * samples)
+        if window is None:
+            local, first, stop = np.arange(n), 0, samples
+        else:
+            local, first, stop = window.local_rows(index, texels), window.first, window.stop
+        m, count = len(local), stop - first
+        origins, directions, lengths, normals, lifts = self._buffers(m * count)
         fill_footprint_rays(self.origins[texels], self.axes[texels], frames, surface.geometric_normals[texels],
                             self.tilted[texels], self.inside[texels], self.barycentrics[texels],
                             self.bary_axes[texels], self.corners[texels], self.corner_normals[texels], rotations,
                             self.direction_pool, self.jitter_pool, direction_choice, jitter_choice,
                             np.float32(distance), origins, directions, lengths,
-                            normals if with_normals else normals[:0], lifts if with_lifts else lifts[:0])
-        state = self.contact[texels]
-        in_contact = np.zeros((n, samples), dtype=bool)
+                            normals if with_normals else normals[:0], lifts if with_lifts else lifts[:0],
+                            local.astype(np.int64), first, stop)
+        state = self.contact[texels][local]
+        in_contact = np.zeros((m, count), dtype=bool)
         in_contact[state == FULL] = True
         partial = np.flatnonzero(state == PARTIAL)
         if len(partial):
-            rows = partial + texels.start
-            shift = np.repeat(self.origins[rows] - surface.positions[rows], samples, axis=0)
-            starts = origins.reshape(n, samples, 3)[partial].reshape(-1, 3) - shift
-            faces = np.repeat(surface.geometric_normals[rows], samples, axis=0)
-            in_contact[partial] = points_in_contact(self.contact_probe, starts, faces).reshape(-1, samples)
+            rows = local[partial] + texels.start
+            shift = np.repeat(self.origins[rows] - surface.positions[rows], count, axis=0)
+            starts = origins.reshape(m, count, 3)[partial].reshape(-1, 3) - shift
+            faces = np.repeat(surface.geometric_normals[rows], count, axis=0)
+            in_contact[partial] = points_in_contact(self.contact_probe, starts, faces).reshape(-1, count)
         lengths[in_contact.reshape(-1)] = SKIP_DISTANCE
         extra = ((normals,) if with_normals else ()) + ((lifts,) if with_lifts else ())
         if with_contact:
@@ -164,7 +172,7 @@ class TexelRays:
 
 class RayWindow:
     """Adaptive sampling's view of a work item (core.adaptive): the rays [first, stop) of
-    each of some of its texels, out of the `samples` the TexelRays made for every texel.
+    each of some of its texels, out of the `samples` of the TexelRays' set.
     A pass over window [0, S₁) and a later one over [S₁, S) at the texels left
     unconverged trace exactly the rays of one pass of S, so those texels keep the whole
     Owen-scrambled set's stratification.
@@ -180,13 +188,11 @@ class RayWindow:
     def count(self) -> int:
         return self.stop - self.first
 
-    def select(self, index, texels, samples, arrays):
-        """(texel rows (m,) absolute, local rows (m,), ray index (m · count,), arrays each
-        indexed by it) for work item `index` over `texels` (a slice)."""
+    def local_rows(self, index, texels):
+        """(m,) int64 rows within work item `index` (over `texels`, a slice) of its texels in
+        the window; TexelRays.item_rays(window=self) makes just their rays."""
         n = texels.stop - texels.start
-        local = np.arange(n) if self.rows_of_item is None else self.rows_of_item(index, texels)
-        pick = (local[:, None] * samples + np.arange(self.first, self.stop)[None, :]).reshape(-1)
-        return texels.start + local, local, pick, [None if a is None else a[pick] for a in arrays]
+        return np.arange(n) if self.rows_of_item is None else np.asarray(self.rows_of_item(index, texels), np.int64)
 
 
 def refine_rows_of_item(rows):

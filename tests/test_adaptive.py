@@ -51,3 +51,50 @@ def test_unconverged_texels_are_those_above_the_threshold():
     variances = np.array([0.0001, 0.01, 0.0], np.float32)  # relative errors 0.01, 0.1, 0
     assert list(unconverged_texels(values, variances, 0.05)) == [1]
     assert list(unconverged_texels(values, variances, 0.005)) == [0, 1]
+
+
+def _floor_rays(samples):
+    """TexelRays of a 16² floor under a box resting on it (contact texels included)."""
+    from gibake.core.contact import contact_probe_for
+    from gibake.core.geometry import build_scene_geometry
+    from gibake.core.texel_rays import TexelRays
+    from gibake.core.texels import rasterize_texels, texel_surface
+    from scenes import box
+
+    instances = [floor("Floor", half=2.0, is_target=True), box("Box", [-0.5, -0.5, 0.0], [0.5, 0.5, 1.0])]
+    geometry = build_scene_geometry(instances)
+    kept = geometry.kept_local_triangles[0]
+    texels = rasterize_texels(np.asarray(instances[0].corner_uvs)[kept], 16, 16)
+    surface = texel_surface(texels, geometry, geometry.instance_triangle_ranges[0][0])
+    return TexelRays(surface, samples, seed=2, stream=1, contact_probe=contact_probe_for(geometry, 0))
+
+
+def test_a_ray_window_makes_exactly_those_rays_of_the_whole_item():
+    """Adaptive sampling's second pass makes only rays [first, stop) of its texels: they must
+    be the very rays a uniform pass makes for them (origins, directions, lengths, contact
+    and shading normals), or refined texels lose the set's stratification."""
+    from gibake.core.texel_rays import RayWindow, refine_rows_of_item
+
+    samples = 16
+    rays = _floor_rays(samples)
+    whole = rays.item_rays(0, 5.0, with_normals=True, with_lifts=True, with_contact=True)
+    texels = whole[0]
+    n = texels.stop - texels.start
+    whole = [np.array(a).reshape(n, samples, -1) for a in whole[1:4] + whole[5:]]
+    assert np.any(whole[-1]) and not np.all(whole[-1])  # some footprint points touch the box
+    local = np.arange(0, n, 3)
+    window = RayWindow(4, 12, refine_rows_of_item(texels.start + local))
+    part = rays.item_rays(0, 5.0, with_normals=True, with_lifts=True, with_contact=True, window=window)
+    assert part[0] == texels
+    for a, b in zip(whole, part[1:4] + part[5:]):
+        assert np.array_equal(a[local, 4:12], np.asarray(b).reshape(len(local), 8, -1))
+
+
+def test_a_ray_window_without_texels_makes_no_rays():
+    """A work item none of whose texels is refined, as a thread's first item."""
+    from gibake.core.texel_rays import RayWindow, refine_rows_of_item
+
+    rays = _floor_rays(8)
+    window = RayWindow(2, 8, refine_rows_of_item(np.zeros(0, np.int64)))
+    texels, origins, directions, lengths, _ = rays.item_rays(0, 5.0, window=window)
+    assert origins.shape == (0, 3) and directions.shape == (0, 3) and lengths.shape == (0,)
