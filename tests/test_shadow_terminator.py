@@ -133,7 +133,8 @@ def test_footprint_points_off_the_triangle_are_drawn_again_inside_it():
                         np.array([[1.0, 0.0]], np.float32), np.tile(np.float32([0, 0, 1]), (1, samples, 1)),
                         jitter, np.zeros(1, np.int64), np.zeros(1, np.int64), np.float32(1.0), out_o,
                         np.empty((samples, 3), np.float32), np.empty(samples, np.float32),
-                        np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32))
+                        np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32), np.zeros(1, np.int64), 0,
+                        samples)
     offset = out_o[:, :2] - 5.0
     assert np.all(np.abs(offset) <= half + 1e-5)
     assert np.all(offset.sum(axis=1) <= 1e-5)

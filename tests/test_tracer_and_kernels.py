@@ -67,7 +67,7 @@ def test_kernel_rays_leave_the_footprint_inside_the_triangle():
     fill_footprint_rays(offset_ray_origin(centre, up), axes, frames, up, np.zeros(1, bool), np.zeros(1, bool),
                         bary, bary_axes, corners, corner_normals, np.array([[1.0, 0.0]], np.float32), directions,
                         jitter, np.zeros(1, np.int64), np.zeros(1, np.int64), np.float32(1.0), out_o, out_d, out_t,
-                        np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32))
+                        np.zeros((0, 3), np.float32), np.zeros((0, 3), np.float32), np.zeros(1, np.int64), 0, samples)
     assert np.all(out_o[:, 2] > 0) and np.all(out_o[:, 2] < 1e-4)
     assert np.all(out_o[:, :2] >= -1e-6) and np.all(out_o[:, 0] + out_o[:, 1] <= 1 + 1e-5)
     assert np.all(out_t == 1.0) and np.allclose(out_d, directions[0])
