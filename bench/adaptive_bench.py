@@ -115,16 +115,8 @@ def plot(runs, path):
                        key=lambda r: r["seconds"])
         ax.plot([r["seconds"] for r in curve], [r["rel_rmse"] for r in curve], "s--",
                 label=f"adaptive, threshold {threshold}")
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("seconds (wall)")
-    ax.set_ylabel("relative RMSE against brute force's converged value")
-    ax.set_title(f"{SCENE} {RESOLUTION}², full light, {BOUNCES} bounces: adaptive sampling")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    common.save_loglog_plot(fig, ax, "seconds (wall)", "relative RMSE against brute force's converged value",
+                            f"{SCENE} {RESOLUTION}², full light, {BOUNCES} bounces: adaptive sampling", path)
 
 
 def main(argv=None):

@@ -169,6 +169,23 @@ def time_at_error(times, errs, error):
     return float(math.exp(lt[i0] + slope * (x - le[i0]))), True
 
 
+def save_loglog_plot(fig, ax, xlabel, ylabel, title, path):
+    """Finish a bench's error-against-time plot (log–log axes, labels, grid, legend) and
+    write it to path."""
+    import matplotlib.pyplot as plt
+
+    ax.set_xscale("log")
+    ax.set_yscale("log")
+    ax.set_xlabel(xlabel)
+    ax.set_ylabel(ylabel)
+    ax.set_title(title)
+    ax.grid(True, which="both", alpha=0.3)
+    ax.legend()
+    fig.tight_layout()
+    fig.savefig(path, dpi=110)
+    plt.close(fig)
+
+
 def geomean(values):
     return float(math.exp(np.mean(np.log(np.asarray(values, dtype=np.float64)))))
 

@@ -204,16 +204,8 @@ def plot(runs, lighting, resolution, path):
     for label in dict.fromkeys(r["curve"] for r in runs):
         curve = sorted((r for r in runs if r["curve"] == label), key=lambda r: r["seconds"])
         ax.plot([r["seconds"] for r in curve], [max(r["rmse"], 1e-6) for r in curve], "o-", label=label)
-    ax.set_xscale("log")
-    ax.set_yscale("log")
-    ax.set_xlabel("seconds (wall, 2 cores)")
-    ax.set_ylabel("RMSE against brute force's converged value")
-    ax.set_title(f"{SCENE} {resolution}², {lighting}, {BOUNCES} bounces")
-    ax.grid(True, which="both", alpha=0.3)
-    ax.legend()
-    fig.tight_layout()
-    fig.savefig(path, dpi=110)
-    plt.close(fig)
+    common.save_loglog_plot(fig, ax, "seconds (wall, 2 cores)", "RMSE against brute force's converged value",
+                            f"{SCENE} {resolution}², {lighting}, {BOUNCES} bounces", path)
 
 
 def main(argv=None):
