@@ -4,11 +4,15 @@ import numpy as np
 
 from gibake.core.adaptive import first_samples, unconverged_texels
 from gibake.core.bake import bake
+from gibake.core.contact import contact_probe_for
+from gibake.core.geometry import build_scene_geometry
 from gibake.core.lights import SceneLights, WorldLight
 from gibake.core.settings import BakeSettings
+from gibake.core.texel_rays import RayWindow, TexelRays, refine_rows_of_item
+from gibake.core.texels import rasterize_texels, texel_surface
 
 from gi_scenes import box_on_floor, covered
-from scenes import floor, geometry_of
+from scenes import box, floor, geometry_of
 
 
 def test_a_plane_under_a_uniform_sky_converges_with_its_first_rays():
@@ -55,12 +59,6 @@ def test_unconverged_texels_are_those_above_the_threshold():
 
 def _floor_rays(samples):
     """TexelRays of a 16² floor under a box resting on it (contact texels included)."""
-    from gibake.core.contact import contact_probe_for
-    from gibake.core.geometry import build_scene_geometry
-    from gibake.core.texel_rays import TexelRays
-    from gibake.core.texels import rasterize_texels, texel_surface
-    from scenes import box
-
     instances = [floor("Floor", half=2.0, is_target=True), box("Box", [-0.5, -0.5, 0.0], [0.5, 0.5, 1.0])]
     geometry = build_scene_geometry(instances)
     kept = geometry.kept_local_triangles[0]
@@ -73,8 +71,6 @@ def test_a_ray_window_makes_exactly_those_rays_of_the_whole_item():
     """Adaptive sampling's second pass makes only rays [first, stop) of its texels: they must
     be the very rays a uniform pass makes for them (origins, directions, lengths, contact
     and shading normals), or refined texels lose the set's stratification."""
-    from gibake.core.texel_rays import RayWindow, refine_rows_of_item
-
     samples = 16
     rays = _floor_rays(samples)
     whole = rays.item_rays(0, 5.0, with_normals=True, with_lifts=True, with_contact=True)
@@ -92,8 +88,6 @@ def test_a_ray_window_makes_exactly_those_rays_of_the_whole_item():
 
 def test_a_ray_window_without_texels_makes_no_rays():
     """A work item none of whose texels is refined, as a thread's first item."""
-    from gibake.core.texel_rays import RayWindow, refine_rows_of_item
-
     rays = _floor_rays(8)
     window = RayWindow(2, 8, refine_rows_of_item(np.zeros(0, np.int64)))
     texels, origins, directions, lengths, _ = rays.item_rays(0, 5.0, window=window)
