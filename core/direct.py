@@ -4,7 +4,9 @@ For every footprint ray of a texel (core.texel_rays), each light is sampled once
 shadow ray traced toward the sample: point and spot lights with a radius uniformly over
 the disk facing the receiver, the sun's disk uniformly in the cone it subtends, area
 lights and emissive triangles uniformly over their area (triangles picked by power), an
-environment-texture world by its luminance (core.environment).  The texel's own
+environment-texture world by its luminance (core.environment).  A texel's samples of a
+light form one Owen-scrambled Sobol set over its rays (core.sampling,
+stratified_light_uniforms), so they spread evenly over the light.  The texel's own
 cosine-distributed ray is the second strategy: where it finds an area light, an emitter
 or the sky, that light counts too, and the two are combined by multiple importance
 sampling with the power heuristic (Veach 1995), so neither the 1/d² tail of area samples
@@ -29,7 +31,8 @@ from .lights import (
     spot_attenuation,
 )
 from .shadow_terminator import terminator_offset_amount
-from .random_streams import refinement_stream, work_item_rng
+from .random_streams import direction_pool_item, light_sample_stream, refinement_stream, work_item_rng
+from .sampling import draw_light_sample_sets, light_sample_pool, stratified_light_uniforms
 from .texel_rays import TexelPass, TexelRays, fill_passes
 from .vectors import dot
 
@@ -51,16 +54,17 @@ def power_heuristic(pdf_taken, pdf_other):
     return np.where(np.isfinite(a) & (a + b > 0.0), weight, np.where(np.isinf(a), 1.0, 0.0))
 
 
-def _light_sample(light, origins, rng):
+def _light_sample(light, origins, rng, u=None):
     """One sample of `light` per origin.
 
-    origins: (m, 3) float64.  Returns (directions (m, 3) unit, shadow lengths (m,),
+    origins: (m, 3) float64; u: (m, 2) float uniforms for the samples (None: drawn from
+    rng).  Returns (directions (m, 3) unit, shadow lengths (m,),
     irradiance at normal incidence before visibility and cos θ (m, 3), and for lights that
     cosine rays can hit (area lights, emitters) the sample's solid-angle pdf (m,), else
     None).
     """
     m = len(origins)
-    u1, u2 = rng.random(m), rng.random(m)
+    u1, u2 = (rng.random(m), rng.random(m)) if u is None else (u[:, 0], u[:, 1])
     if isinstance(light, SunLight):
         toward = -np.asarray(light.direction, dtype=np.float64)
         half = 0.5 * max(light.angle, 0.0)
@@ -90,7 +94,12 @@ def _light_sample(light, origins, rng):
             irradiance = irradiance * spot_attenuation(light, -directions)[:, None]
         return directions, lengths, irradiance, None
     if isinstance(light, EmissiveTriangles):
-        points, index, w1, w2 = sample_emissive_triangles(light, rng.random(m), u1, u2)
+        if u is None:
+            points, index, w1, w2 = sample_emissive_triangles(light, rng.random(m), u1, u2)
+        else:
+            # One stratified number picks the triangle and, rescaled within the triangle's
+            # share of the CDF, the point's first coordinate, keeping both stratified.
+            points, index, w1, w2 = sample_emissive_triangles(light, u1, reuse_uniform(light, u1), u2)
         to_light = points - origins
         distance = np.linalg.norm(to_light, axis=1)
         directions = to_light / np.maximum(distance, 1e-30)[:, None]
@@ -116,8 +125,17 @@ def _light_sample(light, origins, rng):
     raise TypeError(f"unknown light type {type(light).__name__}")
 
 
+def reuse_uniform(light: EmissiveTriangles, u0):
+    """(m,) float64 in [0, 1): where u0 (m,) lies within the CDF step of the triangle it
+    picks (sample_emissive_triangles), a uniform number independent of that choice."""
+    index = np.minimum(np.searchsorted(light.cdf, u0, side="right"), len(light.cdf) - 1)
+    below = np.where(index > 0, light.cdf[np.maximum(index - 1, 0)], 0.0)
+    across = (u0 - below) / np.maximum(light.probabilities[index], 1e-300)
+    return np.clip(across, 0.0, 1.0 - 1e-12)
+
+
 def irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocked=None, mis=False,
-                           environment=None, lifts=None, geometry_offset=0.0):
+                           environment=None, lifts=None, geometry_offset=0.0, uniforms=None):
     """Irradiance E from the lights, one sample of each per origin: (m, 3) float64.
 
     origins: (m, 3) float32 offset ray origins; shading, ground: (m, 3) float64 shading
@@ -132,6 +150,8 @@ def irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocke
     Cycles, a smooth origin's shadow rays leave from the lifted point, and lights below
     its face's plane (but above the shading horizon) are traced, not dropped
     (core.shadow_terminator).
+    uniforms: optional callable(k) → (m, 2) uniforms for the samples of the k-th of
+    `lights` (then `environment` last), e.g. stratified per texel; None: drawn from rng.
     """
     start = origins.astype(np.float64)
     total = np.zeros((len(origins), 3))
@@ -143,8 +163,8 @@ def irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocke
         smooth = np.any(lifts != 0.0, axis=1) & (np.asarray(geometry_offset) > 0.0)
         if not smooth.any():
             smooth = None
-    for light, sampler in samplers:
-        to_light, length, irradiance, pdf = sampler(light, start, rng)
+    for k, (light, sampler) in enumerate(samplers):
+        to_light, length, irradiance, pdf = sampler(light, start, rng, None if uniforms is None else uniforms(k))
         cosine = np.einsum("mk,mk->m", to_light, shading)
         if mis and pdf is not None:
             irradiance = irradiance * power_heuristic(pdf, np.maximum(cosine, 0.0) / math.pi)[:, None]
@@ -185,10 +205,11 @@ def _lifted_shadow_rays(start, to_light, length, lifts, cosine, face_cosine, smo
     return moved, directions, np.where(re_aim, aim_length, length)
 
 
-def _environment_sample(environment, origins, rng):
+def _environment_sample(environment, origins, rng, u=None):
     """One direction toward the environment per origin, by its luminance (as _light_sample)."""
     m = len(origins)
-    directions, pdf = sample_environment(environment, rng.random(m), rng.random(m))
+    u1, u2 = (rng.random(m), rng.random(m)) if u is None else (u[:, 0], u[:, 1])
+    directions, pdf = sample_environment(environment, u1, u2)
     with np.errstate(divide="ignore", invalid="ignore"):
         irradiance = environment.radiance(directions) / pdf[:, None]
     irradiance = np.where(pdf[:, None] > 0.0, irradiance, 0.0)
@@ -313,7 +334,7 @@ def direct_light_pass(tracer, surface, lights, world, samples: int, seed: int = 
     with_variance: also estimate each texel's variance of its mean luminance (the
     pass's `variances`, for adaptive sampling: core.adaptive).
     window: a core.texel_rays.RayWindow: only those rays of those texels (the others'
-    values stay 0), light samples from a random stream of their own past the first ray.
+    values stay 0), with the light samples of those rays of each texel's set.
     """
     count = len(surface.positions)
     light_values = np.zeros((count, 2, 3) if split else (count, 3), dtype=np.float32)
@@ -327,6 +348,11 @@ def direct_light_pass(tracer, surface, lights, world, samples: int, seed: int = 
     uniform_sky = world is not None and environment is None and not hemisphere.needs_closest_hit
     smooth_shaded = bool(rays.tilted.any()) and surface.terminator_offset > 0.0
     cosine_samples = samples if not split or hemisphere_samples is None else max(1, min(samples, hemisphere_samples))
+    # Each texel's samples of each light: one Owen-scrambled Sobol set, so they cover the
+    # light's area (or cone, or the environment) evenly instead of clumping at random.
+    sampled_count = len(lights) + (environment is not None)
+    light_pool = light_sample_pool(samples, work_item_rng(seed, light_sample_stream(stream),
+                                                          direction_pool_item(len(rays.items))))
 
     def bake_item(index):
         item = rays.item_rays(index, UNBOUNDED, with_normals=True, with_lifts=smooth_shaded, with_contact=True,
@@ -338,7 +364,7 @@ def direct_light_pass(tracer, surface, lights, world, samples: int, seed: int = 
         # face, on smooth shading, blocks only that ray, not the point's light samples.)
         blocked_start = item[-1]
         per, cosine_here, first = samples, cosine_samples, 0
-        rows = texels
+        rows, local = texels, slice(None)
         if window is not None:
             local = window.local_rows(index, texels)
             rows = texels.start + local
@@ -364,9 +390,18 @@ def direct_light_pass(tracer, surface, lights, world, samples: int, seed: int = 
             cosine_pdf = np.einsum("mk,mk->m", d, normal).astype(np.float64) / math.pi
             found += math.pi * hemisphere.along_rays(tracer, o, d, cosine_pdf, t)
         ground = np.repeat(surface.geometric_normals[rows], per, axis=0).astype(np.float64)
+        # Per texel of the whole item, whatever the window, so a later window continues
+        # the same sets.
+        light_rng = work_item_rng(seed, light_sample_stream(stream), index)
+        sets = [draw_light_sample_sets(texels.stop - texels.start, light_rng) for _ in range(sampled_count)]
+
+        def uniforms(k):
+            choice, shift = sets[k]
+            return stratified_light_uniforms(light_pool, choice[local], shift[local], first, first + per)
+
         sampled = irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocked_start, mis=True,
                                          environment=environment, lifts=lifts,
-                                         geometry_offset=surface.terminator_offset)
+                                         geometry_offset=surface.terminator_offset, uniforms=uniforms)
         per_ray_sampled = sampled.reshape(n, per, 3)
         per_ray_found = found.reshape(n, cosine_here, 3)
         sampled = per_ray_sampled.mean(axis=1) / math.pi

@@ -47,6 +47,13 @@ def refinement_stream(stream: int) -> int:
     return stream + 50_000_017
 
 
+def light_sample_stream(stream: int) -> int:
+    """The light-sample sets of the texels of a direct-light pass of `stream`: drawn per
+    texel apart from the pass's rays, so that adaptive sampling's later window continues
+    each texel's set (core.direct)."""
+    return stream + 30_000_001
+
+
 def direction_pool_item(item_count: int) -> int:
     """Within a texel pass's stream: the item drawing its direction and jitter pools (one
     past its work items)."""

@@ -195,6 +195,42 @@ def sobol_cosine_hemisphere_local(count: int, samples: int, rng):
     return sample_cosine_hemisphere(points[..., 0], points[..., 1])
 
 
+# Light-sample sets: 24-bit integers, so that a digital shift (XOR) keeps them on the grid
+# the float32 uniforms are read from.
+LIGHT_SAMPLE_BITS = 24
+
+
+def light_sample_pool(samples: int, rng):
+    """(DIRECTION_POOL_SIZE, samples, 2) uint32: Owen-scrambled 2-D Sobol sets as
+    LIGHT_SAMPLE_BITS-bit integers, from which each texel's light samples are drawn
+    (stratified_light_uniforms)."""
+    seeds = rng.integers(0, 2**32, DIRECTION_POOL_SIZE, dtype=np.uint64).astype(np.uint32)
+    points = owen_scrambled_sobol_2d(samples, seeds)
+    return (points * np.float32(1 << LIGHT_SAMPLE_BITS)).astype(np.uint32)
+
+
+def draw_light_sample_sets(count: int, rng):
+    """Each of `count` texels' pick of a light_sample_pool set and its digital shift:
+    (choice (count,) int64, shift (count, 2) uint32)."""
+    choice = rng.integers(0, DIRECTION_POOL_SIZE, count)
+    shift = rng.integers(0, 1 << LIGHT_SAMPLE_BITS, (count, 2), dtype=np.uint64).astype(np.uint32)
+    return choice, shift
+
+
+def stratified_light_uniforms(pool, choice, shift, first: int, stop: int):
+    """(m · (stop − first), 2) float64 uniforms in [0, 1): points [first, stop) of m texels'
+    sets, texel by texel.
+
+    pool: light_sample_pool; choice (m,) int, shift (m, 2) uint32: draw_light_sample_sets.
+    XOR with a uniform random shift (a digital shift) keeps every elementary interval of
+    an Owen-scrambled Sobol set holding one point, and makes each point uniform on its own,
+    so a texel's light samples are stratified over the light and its estimate unbiased
+    (docs/algorithms.md, Stratified light samples).
+    """
+    bits = pool[choice, first:stop] ^ shift[:, None, :]
+    return bits.reshape(-1, 2).astype(np.float64) * (1.0 / (1 << LIGHT_SAMPLE_BITS))
+
+
 def sample_cosine_directions(normals, rng):
     """One cosine-distributed direction about each of (m, 3) float unit normals (frames by
     orthonormal_basis).  Returns (directions (m, 3) float32, local (m, 3) float32 with

@@ -6,9 +6,11 @@ from gibake.core.adaptive import first_samples, unconverged_texels
 from gibake.core.bake import bake
 from gibake.core.contact import contact_probe_for
 from gibake.core.geometry import build_scene_geometry
-from gibake.core.lights import SceneLights, WorldLight
+from gibake.core.direct import direct_light_pass
+from gibake.core.lights import AreaLight, SceneLights, WorldLight
 from gibake.core.settings import BakeSettings
-from gibake.core.texel_rays import RayWindow, TexelRays, refine_rows_of_item
+from gibake.core.texel_rays import RayWindow, TexelRays, fill_passes, refine_rows_of_item
+from gibake.core.tracer import Tracer
 from gibake.core.texels import rasterize_texels, texel_surface
 
 from gi_scenes import box_on_floor, covered
@@ -57,14 +59,43 @@ def test_unconverged_texels_are_those_above_the_threshold():
     assert list(unconverged_texels(values, variances, 0.005)) == [0, 1]
 
 
-def _floor_rays(samples):
-    """TexelRays of a 16² floor under a box resting on it (contact texels included)."""
+def _floor_rays(samples, with_geometry=False):
+    """TexelRays of a 16² floor under a box resting on it (contact texels included), and
+    with_geometry the scene's SceneGeometry too."""
     instances = [floor("Floor", half=2.0, is_target=True), box("Box", [-0.5, -0.5, 0.0], [0.5, 0.5, 1.0])]
     geometry = build_scene_geometry(instances)
     kept = geometry.kept_local_triangles[0]
     texels = rasterize_texels(np.asarray(instances[0].corner_uvs)[kept], 16, 16)
     surface = texel_surface(texels, geometry, geometry.instance_triangle_ranges[0][0])
-    return TexelRays(surface, samples, seed=2, stream=1, contact_probe=contact_probe_for(geometry, 0))
+    rays = TexelRays(surface, samples, seed=2, stream=1, contact_probe=contact_probe_for(geometry, 0))
+    return (rays, geometry) if with_geometry else rays
+
+
+def test_direct_light_windows_continue_each_texels_light_samples():
+    """Rays [0, 4) of every texel and then [4, 16) of some are, for those, one pass of 16
+    rays: the same footprint points, directions and light samples (the light's stratified
+    set is the texel's, not the window's), so the mean of the two is the uniform value."""
+    rays, geometry = _floor_rays(16, with_geometry=True)
+    surface, probe = rays.surface, rays.contact_probe
+    lamp = AreaLight("Lamp", np.array([1.0, 0.3, 2.5]) - geometry.origin_shift, np.array([0.4, 0, 0]),
+                     np.array([0, 0.4, 0]), np.array([0, 0, -1.0]), "RECTANGLE", np.array([80.0, 80.0, 80.0]))
+    refined = np.arange(1, len(surface.positions), 2)
+    with Tracer(geometry.vertices, geometry.triangles, threads=2) as tracer:
+        def run(window):
+            texel_pass = direct_light_pass(tracer, surface, [lamp], None, 16, seed=2, stream=1, contact_probe=probe,
+                                           window=window)
+            steps = fill_passes(tracer, [texel_pass])
+            while True:
+                try:
+                    next(steps)
+                except StopIteration as done:
+                    return done.value[0]
+
+        whole = run(None)
+        first = run(RayWindow(0, 4))
+        rest = run(RayWindow(4, 16, refine_rows_of_item(refined)))
+    assert np.any(whole[refined] > 0) and np.any(whole[refined] == 0)  # lit and shadowed texels
+    assert np.allclose((4 * first[refined] + 12 * rest[refined]) / 16, whole[refined], rtol=1e-5, atol=1e-7)
 
 
 def test_a_ray_window_makes_exactly_those_rays_of_the_whole_item():

@@ -75,6 +75,27 @@ def test_emitting_disk_view_factor():
     assert abs(values.mean() / expected - 1.0) < 0.01
 
 
+def test_stratified_area_light_samples_leave_little_noise_at_each_point():
+    # Under the centre of a square light of half side R at height h, parallel: E/π = L · 4 F,
+    # F the corner form factor (1/2π)(X/√(1+X²) atan(Y/√(1+X²)) + Y/√(1+Y²) atan(X/√(1+Y²))),
+    # X = Y = R/h.  Each of the K points has its own S samples; drawn independently they
+    # would scatter by ~1 % rms (disk: 0.96 %, square: 1.04 % measured), stratified over
+    # the light by ~0.02 % and ~0.09 %.
+    R, h = 1.0, 1.5
+    power = np.array([50.0, 50.0, 50.0])
+    x = R / h
+    corner = 2 * x / math.sqrt(1 + x * x) * math.atan(x / math.sqrt(1 + x * x)) / (2 * math.pi)
+    square = AreaLight("Square", np.array([0, 0, h]), np.array([R, 0, 0]), np.array([0, R, 0]),
+                       np.array([0, 0, -1.0]), "RECTANGLE", power)
+    disk = AreaLight("Disk", np.array([0, 0, h]), np.array([R, 0, 0]), np.array([0, R, 0]),
+                     np.array([0, 0, -1.0]), "DISK", power)
+    for light, exact, bound in ((square, 4 * corner, 0.005), (disk, R * R / (R * R + h * h), 0.002)):
+        L = power[0] / (light.area * math.pi)
+        values = light_at(np.zeros((K, 3)), (0, 0, 1), [light])[:, 0] / (L * exact)
+        assert np.abs(values - 1.0).max() < bound, light.shape
+        assert abs(values.mean() - 1.0) < bound / 5, light.shape
+
+
 def test_zero_and_black_lights_give_exact_zeros_and_a_warning():
     ground = floor("Ground", half=2.0, is_target=True)
     geometry = geometry_of(ground)

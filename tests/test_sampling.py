@@ -5,20 +5,45 @@ import math
 import numpy as np
 
 from gibake.core.sampling import (
-    cosine_hemisphere_pdf, footprint_jitter_pool, orthonormal_basis, owen_scrambled_sobol_2d,
-    randomly_rotated_frames, sample_cosine_hemisphere, sobol_cosine_hemisphere_local, stratum_counts,
-    stratified_cosine_hemisphere_local,
+    cosine_hemisphere_pdf, draw_light_sample_sets, footprint_jitter_pool, light_sample_pool, orthonormal_basis,
+    owen_scrambled_sobol_2d, randomly_rotated_frames, sample_cosine_hemisphere, sobol_cosine_hemisphere_local,
+    stratified_light_uniforms, stratum_counts, stratified_cosine_hemisphere_local,
 )
+
+
+def _is_02_net(pts, log2):
+    """Every box of 2^k × 2^(log2 − k) holds one of the 2^log2 points (n, 2)."""
+    for k in range(log2 + 1):
+        nx, ny = 2 ** k, 2 ** (log2 - k)
+        cells = (np.floor(pts[:, 0] * nx) * ny + np.floor(pts[:, 1] * ny)).astype(int)
+        if not np.array_equal(np.sort(cells), np.arange(2 ** log2)):
+            return False
+    return True
 
 
 def test_owen_sobol_is_a_02_net_for_every_scramble():
     points = owen_scrambled_sobol_2d(64, np.arange(5, dtype=np.uint32))
-    for pts in points:
-        for k in range(7):  # boxes of 2^k × 2^(6−k)
-            nx, ny = 2 ** k, 2 ** (6 - k)
-            cells = (np.floor(pts[:, 0] * nx) * ny + np.floor(pts[:, 1] * ny)).astype(int)
-            assert np.array_equal(np.sort(cells), np.arange(64)), k
+    assert all(_is_02_net(pts, 6) for pts in points)
     assert not np.allclose(points[0], points[1])  # different scrambles
+
+
+def test_light_samples_keep_the_net_per_texel_and_are_uniform_over_texels():
+    rng = np.random.default_rng(4)
+    pool = light_sample_pool(64, rng)
+    choice, shift = draw_light_sample_sets(2000, rng)
+    u = stratified_light_uniforms(pool, choice, shift, 0, 64).reshape(2000, 64, 2)
+    assert u.min() >= 0.0 and u.max() < 1.0
+    # The digital shift keeps each texel's set a (0, 6, 2)-net, and so do its halves'
+    # (0, 5, 2)-nets (adaptive sampling's windows), while the sets differ by texel.
+    assert all(_is_02_net(u[t], 6) and _is_02_net(u[t, 32:], 5) for t in range(50))
+    assert not np.allclose(u[0], u[1])
+    # The same point of every texel's set is uniform: its first coordinate's histogram
+    # over 2000 texels matches 1/10 per bin within 5 σ.
+    counts, _ = np.histogram(u[:, 7, 0], bins=10, range=(0, 1))
+    assert np.all(np.abs(counts - 200) < 5 * math.sqrt(200 * 0.9))
+    # A window's points are those of the whole set.
+    assert np.array_equal(stratified_light_uniforms(pool, choice[:3], shift[:3], 16, 48).reshape(3, 32, 2),
+                          u[:3, 16:48])
 
 
 def test_cosine_directions_follow_the_cosine_pdf():
