@@ -1,4 +1,4 @@
-"""Adaptive sampling per texel: converged texels stop receiving rays, the others get more.
+"""Adaptive sampling per texel: converged texels stop receiving rays, the others get the rest.
 
 A pass of S rays per texel runs as two: first every texel traces S₁ = FIRST_FRACTION · S
 rays (at least MIN_FIRST_SAMPLES) and estimates the variance of its mean from them; a
@@ -8,14 +8,11 @@ those texels (core.texel_rays.RayWindow), whose mean is combined with the first 
 count.  As
 Cycles' adaptive sampling, the threshold is on the noise relative to the texel's value;
 dark texels are measured against DARK_FLOOR × the object's mean, so a black corner is
-not refined for ever.  The rays the converged texels did not trace are not dropped: the
-noisiest of the others (by the first pass's variance) get one more pass of S rays each,
-so a pass costs about what a uniform one does and its error goes where it is largest
-(extra_texels).
+not refined for ever.
 
 Deterministic: which texels are refined depends only on the first pass's values, which
 depend only on the seed; the second pass has random streams of its own
-(core.random_streams.refinement_stream, and extension_stream for the extra pass), so
+(core.random_streams.refinement_stream) and work items cut from its own texel count, so
 the image is the same for any thread count.
 """
 
@@ -62,23 +59,6 @@ def unconverged_texels(values, variances, threshold: float, texels=None):
     if texels is not None:
         noisy = _with_neighbours(noisy, texels)
     return np.flatnonzero(noisy).astype(np.int64)
-
-
-def extra_texels(variances, candidates, converged: int, samples: int, first: int):
-    """(e,) int64 sorted rows of the texels that get an extra pass of `samples` rays: the
-    rays the `converged` texels did not trace, (samples − first) each, spent on the
-    candidates (m,) rows (the unconverged ones) with the most noise, by the variance of
-    their first pass's mean (k,).
-
-    The bake's error is the mean over texels of each one's variance σᵢ²/nᵢ, so a ray
-    lowers it most where σᵢ is largest; ties go to the lower row, so the choice depends on
-    the first pass's values only."""
-    count = min(len(candidates), (int(converged) * (int(samples) - int(first))) // max(int(samples), 1))
-    if count <= 0:
-        return np.zeros(0, np.int64)
-    candidates = np.asarray(candidates, np.int64)
-    order = np.argsort(-variances[candidates].astype(np.float64), kind="stable")
-    return np.sort(candidates[order[:count]])
 
 
 def _with_neighbours(flags, texels):

@@ -111,7 +111,7 @@ class EstimateJob:
         threshold.  cosine_samples: for a split direct pass, its hemisphere_samples.
         Adds each texel's rays to `ray_budget` (one (k,) int64 per target).  Returns
         [values] per target."""
-        from .adaptive import combined_means, extra_texels, first_samples, unconverged_texels
+        from .adaptive import combined_means, first_samples, unconverged_texels
 
         if cosine_samples is not None:
             params = {**params, "hemisphere_samples": cosine_samples}
@@ -142,28 +142,17 @@ class EstimateJob:
         if not refine:
             self.done_work += work
             return values
-        # The rays converged texels did not trace go to the noisiest others, as one more
-        # pass of `samples` rays with streams of their own.
-        extra = [PassSpec(kind, order, {**params, "samples": samples, "window": (0, samples), "refine_rows": e,
-                                        "extension": True})
-                 for order, (p, r) in enumerate(zip(passes, rows))
-                 if len(e := extra_texels(p.variances, r, len(p.values) - len(r), samples, first))]
         # A split direct pass's second part comes from its first cosine rays only.
         used_cosine = None if cosine_samples is None else max(1, min(samples, cosine_samples))
         weights = ((first, samples - first) if used_cosine is None else
                    ((first, min(first, used_cosine)), (samples - first, used_cosine - min(first, used_cosine))))
-        whole = samples if used_cosine is None else (samples, used_cosine)
-        second = [make_pass(self, spec) for spec in refine + extra]
-        steps = run_work(self.pool, pass_work_items(second), self.should_stop, step_rays(refine + extra))
+        second = [make_pass(self, spec) for spec in refine]
+        steps = run_work(self.pool, pass_work_items(second), self.should_stop, step_rays(refine))
         yield from self.follow(steps, label, work)
-        for spec, texel_pass in zip(refine + extra, second):
+        for spec, texel_pass in zip(refine, second):
             order, r = spec.target, spec.params["refine_rows"]
-            if spec.params.get("extension"):
-                values[order] = combined_means(values[order], texel_pass.values[r], r, whole, whole)
-                self.ray_budget[order][r] += samples
-            else:
-                values[order] = combined_means(values[order], texel_pass.values[r], r, *weights)
-                self.ray_budget[order][r] += samples - first
+            values[order] = combined_means(values[order], texel_pass.values[r], r, *weights)
+            self.ray_budget[order][r] += samples - first
         return values
 
     def ray_budget_statistics(self):

@@ -14,7 +14,7 @@ from dataclasses import dataclass, field
 
 from . import ao, direct, gather, indirect
 from .culling import ao_tracer
-from .random_streams import extension_stream, gather_stream, path_tracer_stream, texel_pass_stream
+from .random_streams import gather_stream, path_tracer_stream, texel_pass_stream
 from .texel_rays import RayWindow, refine_rows_of_item
 
 _FACTORIES = {}
@@ -60,29 +60,22 @@ def _window(window, refine_rows):
     return RayWindow(window[0], window[1], None if refine_rows is None else refine_rows_of_item(refine_rows))
 
 
-def _stream(stream, extension):
-    """A pass's stream, or with `extension` (adaptive sampling's extra rays) its own."""
-    return extension_stream(stream) if extension else stream
-
-
 def _direct(context, order, samples, split=False, hemisphere_samples=None, with_variance=False, window=None,
-            refine_rows=None, extension=False):
+            refine_rows=None):
     s, target, lights = context.settings, context.targets[order], context.scene_lights
     window = _window(window, refine_rows)
     reaching = lights.lights if target.lights is None else target.lights
     return direct.direct_light_pass(context.tracer, target.surface, reaching, lights.world, samples, s.seed,
-                             stream=_stream(texel_pass_stream(order), extension), contact_probe=target.contact_probe,
-                             split=split,
+                             stream=texel_pass_stream(order), contact_probe=target.contact_probe, split=split,
                              hemisphere_samples=hemisphere_samples, with_variance=with_variance, window=window)
 
 
-def _gather(context, order, level, samples, with_sky=False, with_variance=False, window=None, refine_rows=None,
-            extension=False):
+def _gather(context, order, level, samples, with_sky=False, with_variance=False, window=None, refine_rows=None):
     s, target = context.settings, context.targets[order]
     window = _window(window, refine_rows)
     hit_light = context.levels.hit_light
     return gather.final_gather_pass(hit_light, target.surface, level, samples, s.seed,
-                             stream=_stream(gather_stream(level + 1, order, len(context.targets)), extension),
+                             stream=gather_stream(level + 1, order, len(context.targets)),
                              contact_probe=target.contact_probe, hemisphere=hit_light.hemisphere if with_sky else None,
                              with_variance=with_variance, window=window)
 

@@ -47,12 +47,6 @@ def refinement_stream(stream: int) -> int:
     return stream + 50_000_017
 
 
-def extension_stream(stream: int) -> int:
-    """Adaptive sampling's extra pass over the noisiest texels of a pass of `stream`
-    (core.adaptive): rays independent of the pass's own."""
-    return stream + 70_000_027
-
-
 def light_sample_stream(stream: int) -> int:
     """The light-sample sets of the texels of a direct-light pass of `stream`: drawn per
     texel apart from the pass's rays, so that adaptive sampling's later window continues

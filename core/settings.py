@@ -101,7 +101,7 @@ def _common_after_method():
                     "the scene's World › Light Settings › Distance, as Cycles")),
         Setting("adaptive_threshold", "float", 0.0, "adaptive sampling: a texel whose relative noise after a "
                 "quarter of its rays (at least 8) is below this gets no more rays, the others get the rest (as "
-                "Cycles' noise threshold), and the rays saved go to the noisiest texels", minimum=0.0, maximum=1.0, soft_max=0.1, zero="off", methods=("brute",),
+                "Cycles' noise threshold)", minimum=0.0, maximum=1.0, soft_max=0.1, zero="off", methods=("brute",),
                 lightings=LIGHT_LIGHTINGS, panel="quality", label="Noise Threshold", metavar="T"),
         Setting("debug_samples", "text", "", "a PNG per object into this folder: the rays each texel received "
                 "with adaptive sampling (white: the most)", metavar="PATH", ui=False, methods=("brute",),

@@ -2,7 +2,7 @@
 
 import numpy as np
 
-from gibake.core.adaptive import extra_texels, first_samples, unconverged_texels
+from gibake.core.adaptive import first_samples, unconverged_texels
 from gibake.core.bake import bake
 from gibake.core.contact import contact_probe_for
 from gibake.core.geometry import build_scene_geometry
@@ -43,25 +43,13 @@ def test_adaptive_sampling_refines_edges_is_deterministic_and_keeps_the_error():
     for a, b in zip(one.lightmaps, two.lightmaps):
         assert np.array_equal(a.pixels, b.pixels)
     budget = one.statistics["brute"]["adaptive"]["rays_per_texel"]
-    # Direct light and one gather of 64 rays each: at least their first 16, at most twice
-    # 64 (the noisiest texels' extra pass); the extra rays are those converged texels
-    # saved, so the mean stays at most 128.
-    assert budget["max"] == 256 and budget["min"] == 32 and budget["min"] < budget["mean"] <= 128
+    # Direct light and one gather of 64 rays each: at most 128, at least their first 16.
+    assert budget["max"] == 128 and budget["min"] == 32 and budget["min"] < budget["mean"] < budget["max"]
     for ref, u, a in zip(reference.lightmaps, uniform.lightmaps, one.lightmaps):
         r = covered(ref.pixels)
         e_uniform = np.sqrt(np.mean((covered(u.pixels) - r) ** 2))
         e_adaptive = np.sqrt(np.mean((covered(a.pixels) - r) ** 2))
         assert e_adaptive < 1.15 * e_uniform
-
-
-def test_the_rays_converged_texels_save_go_to_the_noisiest_others():
-    variances = np.array([5.0, 0.1, 9.0, 9.0, 0.2, 7.0, 0.0, 3.0], np.float32)
-    candidates = np.array([0, 2, 3, 5, 7])
-    # Three converged texels saved 3 · (64 − 16) = 144 rays: two extra passes of 64, to
-    # the two largest variances (a tie goes to the lower row).
-    assert list(extra_texels(variances, candidates, 3, 64, 16)) == [2, 3]
-    assert list(extra_texels(variances, candidates, 8, 64, 16)) == [0, 2, 3, 5, 7]  # at most every candidate
-    assert len(extra_texels(variances, candidates, 1, 64, 16)) == 0  # 48 rays: not one pass
 
 
 def test_unconverged_texels_are_those_above_the_threshold():
