@@ -5,15 +5,14 @@ rays (at least MIN_FIRST_SAMPLES) and estimates the variance of its mean from th
 texel whose relative standard error is below the threshold keeps that mean, and every
 other texel traces the remaining S − S₁ rays of the same set in a second pass over just
 those texels (core.texel_rays.RayWindow), whose mean is combined with the first by ray
-count.  As
-Cycles' adaptive sampling, the threshold is on the noise relative to the texel's value;
-dark texels are measured against DARK_FLOOR × the object's mean, so a black corner is
-not refined for ever.
+count.  As Cycles' adaptive sampling, the threshold is on the noise relative to the
+texel's value; dark texels are measured against DARK_FLOOR × the object's mean, so a
+black corner is not refined for ever.
 
 Deterministic: which texels are refined depends only on the first pass's values, which
-depend only on the seed; the second pass has random streams of its own
-(core.random_streams.refinement_stream) and work items cut from its own texel count, so
-the image is the same for any thread count.
+depend only on the seed; the second pass traces a window of the same work items' rays,
+its gathers' hits evaluated on the spot drawing from a random stream of their own
+(core.random_streams.refinement_stream), so the image is the same for any thread count.
 """
 
 import numpy as np

@@ -31,7 +31,7 @@ from .lights import (
     spot_attenuation,
 )
 from .shadow_terminator import terminator_offset_amount
-from .random_streams import direction_pool_item, light_sample_stream, refinement_stream, work_item_rng
+from .random_streams import direction_pool_item, light_sample_stream, work_item_rng
 from .sampling import draw_light_sample_sets, light_sample_pool, stratified_light_uniforms
 from .texel_rays import TexelPass, TexelRays, fill_passes
 from .vectors import dot
@@ -370,8 +370,6 @@ def direct_light_pass(tracer, surface, lights, world, samples: int, seed: int = 
             rows = texels.start + local
             n, per, first = len(local), window.count, window.first
             cosine_here = max(0, min(per, cosine_samples - first))
-            if first > 0:
-                rng = work_item_rng(seed, refinement_stream(stream), index)
             if n == 0:
                 return windowed_values(light_values, texels, local, None, None)
         shading = ray_normals.astype(np.float64)  # each footprint point's own shading normal
