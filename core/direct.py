@@ -99,7 +99,7 @@ def _light_sample(light, origins, rng, u=None):
         else:
             # One stratified number picks the triangle and, rescaled within the triangle's
             # share of the CDF, the point's first coordinate, keeping both stratified.
-            points, index, w1, w2 = sample_emissive_triangles(light, u1, reuse_uniform(light, u1), u2)
+            points, index, w1, w2 = sample_emissive_triangles(light, u1, None, u2)
         to_light = points - origins
         distance = np.linalg.norm(to_light, axis=1)
         directions = to_light / np.maximum(distance, 1e-30)[:, None]
@@ -123,15 +123,6 @@ def _light_sample(light, origins, rng, u=None):
             pdf = squared / (max(light.area, 1e-300) * cos_light)
         return directions, distance, irradiance, pdf
     raise TypeError(f"unknown light type {type(light).__name__}")
-
-
-def reuse_uniform(light: EmissiveTriangles, u0):
-    """(m,) float64 in [0, 1): where u0 (m,) lies within the CDF step of the triangle it
-    picks (sample_emissive_triangles), a uniform number independent of that choice."""
-    index = np.minimum(np.searchsorted(light.cdf, u0, side="right"), len(light.cdf) - 1)
-    below = np.where(index > 0, light.cdf[np.maximum(index - 1, 0)], 0.0)
-    across = (u0 - below) / np.maximum(light.probabilities[index], 1e-300)
-    return np.clip(across, 0.0, 1.0 - 1e-12)
 
 
 def irradiance_from_lights(tracer, lights, origins, shading, ground, rng, blocked=None, mis=False,

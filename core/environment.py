@@ -23,6 +23,7 @@ import math
 
 import numpy as np
 
+from .sampling import sample_discrete
 from .textures import LUMINANCE_WEIGHTS, ImageTexture
 
 
@@ -84,12 +85,8 @@ def sample_environment(environment: EnvironmentMap, u1, u2):
     u1 (m,) picks the pixel (and, rescaled, the position across it in v), u2 (m,) the
     position along it in u.  Returns (directions (m, 3) float64 unit, solid-angle pdf (m,)).
     """
-    u1 = np.asarray(u1, dtype=np.float64)
-    cdf = environment.pixel_cdf
-    pixel = np.minimum(np.searchsorted(cdf, u1, side="right"), len(cdf) - 1)
-    below = np.where(pixel > 0, cdf[np.maximum(pixel - 1, 0)], 0.0)
+    pixel, across = sample_discrete(environment.pixel_cdf, environment.pixel_probabilities, u1)
     probability = environment.pixel_probabilities[pixel]
-    across = np.clip((u1 - below) / np.maximum(probability, 1e-300), 0.0, 1.0 - 1e-12)
     row, column = np.divmod(pixel, environment.width)
     u = (column + np.asarray(u2, dtype=np.float64)) / environment.width
     v = (row + across) / environment.height

@@ -27,6 +27,7 @@ from dataclasses import dataclass, field
 import numpy as np
 from numba import njit
 
+from .sampling import sample_discrete
 from .vectors import dot
 
 
@@ -153,9 +154,10 @@ class EmissiveTriangles:
 def sample_emissive_triangles(light: EmissiveTriangles, u0, u1, u2):
     """Points on emitting triangles, triangles chosen by power: (points (m, 3), rows (m,),
     barycentric weights of corners 1 and 2 (m,), (m,)).  u0 picks the triangle, u1, u2 the
-    point (uniform by area)."""
-    index = np.minimum(np.searchsorted(light.cdf, u0, side="right"), len(light.cdf) - 1)
-    root = np.sqrt(u1)
+    point (uniform by area); u1 None: u0 rescaled within the picked triangle's step of
+    the CDF (sample_discrete), so a stratified u0 stratifies the point too."""
+    index, across = sample_discrete(light.cdf, light.probabilities, u0)
+    root = np.sqrt(across if u1 is None else u1)
     b0, b1 = 1.0 - root, u2 * root
     b2 = 1.0 - b0 - b1
     c = light.corners[index]

@@ -167,6 +167,23 @@ def _sobol_2d_bits(count: int):
     return first, second
 
 
+# Bits kept of a scrambled Sobol coordinate: as many as a float32 in [0, 1) holds exactly.
+SOBOL_BITS = 24
+
+
+def owen_scrambled_sobol_2d_bits(count: int, seeds):
+    """owen_scrambled_sobol_2d's points as SOBOL_BITS-bit integers: (p, count, 2) uint32."""
+    first, second = _sobol_2d_bits(int(count))
+    seeds = np.asarray(seeds, dtype=np.uint64)
+    out = np.empty((len(seeds), count, 2), dtype=np.uint32)
+    for dim, bits in enumerate((first, second)):
+        # One scramble seed per set and dimension (a golden-ratio hash of both).
+        dim_seeds = (((seeds * 2 + dim) * 0x9E3779B9) & 0xFFFFFFFF).astype(np.uint32)[:, None]
+        scrambled = _nested_uniform_scramble(np.broadcast_to(bits, (len(seeds), count)).copy(), dim_seeds)
+        out[:, :, dim] = scrambled >> np.uint32(32 - SOBOL_BITS)
+    return out
+
+
 def owen_scrambled_sobol_2d(count: int, seeds):
     """The first `count` points of the 2-D Sobol sequence, Owen-scrambled once per seed.
 
@@ -176,15 +193,8 @@ def owen_scrambled_sobol_2d(count: int, seeds):
     jittered grid on visibility edges; Owen scrambling keeps that and makes each set an
     unbiased random sample.
     """
-    first, second = _sobol_2d_bits(int(count))
-    seeds = np.asarray(seeds, dtype=np.uint64)
-    out = np.empty((len(seeds), count, 2), dtype=np.float32)
-    for dim, bits in enumerate((first, second)):
-        # One scramble seed per set and dimension (a golden-ratio hash of both).
-        dim_seeds = (((seeds * 2 + dim) * 0x9E3779B9) & 0xFFFFFFFF).astype(np.uint32)[:, None]
-        scrambled = _nested_uniform_scramble(np.broadcast_to(bits, (len(seeds), count)).copy(), dim_seeds)
-        out[:, :, dim] = (scrambled >> np.uint32(8)).astype(np.float32) * np.float32(1.0 / (1 << 24))
-    return out
+    bits = owen_scrambled_sobol_2d_bits(count, seeds)
+    return bits.astype(np.float32) * np.float32(1.0 / (1 << SOBOL_BITS))
 
 
 def sobol_cosine_hemisphere_local(count: int, samples: int, rng):
@@ -195,25 +205,19 @@ def sobol_cosine_hemisphere_local(count: int, samples: int, rng):
     return sample_cosine_hemisphere(points[..., 0], points[..., 1])
 
 
-# Light-sample sets: 24-bit integers, so that a digital shift (XOR) keeps them on the grid
-# the float32 uniforms are read from.
-LIGHT_SAMPLE_BITS = 24
-
-
 def light_sample_pool(samples: int, rng):
     """(DIRECTION_POOL_SIZE, samples, 2) uint32: Owen-scrambled 2-D Sobol sets as
-    LIGHT_SAMPLE_BITS-bit integers, from which each texel's light samples are drawn
-    (stratified_light_uniforms)."""
+    SOBOL_BITS-bit integers (a digital shift of them stays on that grid), from which each
+    texel's light samples are drawn (stratified_light_uniforms)."""
     seeds = rng.integers(0, 2**32, DIRECTION_POOL_SIZE, dtype=np.uint64).astype(np.uint32)
-    points = owen_scrambled_sobol_2d(samples, seeds)
-    return (points * np.float32(1 << LIGHT_SAMPLE_BITS)).astype(np.uint32)
+    return owen_scrambled_sobol_2d_bits(samples, seeds)
 
 
 def draw_light_sample_sets(count: int, rng):
     """Each of `count` texels' pick of a light_sample_pool set and its digital shift:
     (choice (count,) int64, shift (count, 2) uint32)."""
     choice = rng.integers(0, DIRECTION_POOL_SIZE, count)
-    shift = rng.integers(0, 1 << LIGHT_SAMPLE_BITS, (count, 2), dtype=np.uint64).astype(np.uint32)
+    shift = rng.integers(0, 1 << SOBOL_BITS, (count, 2), dtype=np.uint64).astype(np.uint32)
     return choice, shift
 
 
@@ -228,7 +232,19 @@ def stratified_light_uniforms(pool, choice, shift, first: int, stop: int):
     (docs/algorithms.md, Stratified light samples).
     """
     bits = pool[choice, first:stop] ^ shift[:, None, :]
-    return bits.reshape(-1, 2).astype(np.float64) * (1.0 / (1 << LIGHT_SAMPLE_BITS))
+    return bits.reshape(-1, 2).astype(np.float64) * (1.0 / (1 << SOBOL_BITS))
+
+
+def sample_discrete(cdf, probabilities, u):
+    """Rows picked with `probabilities` (k,) (cdf (k,) their running sum) by uniforms u
+    (m,): (rows (m,) int64, where each u lies within its row's step of the CDF (m,)
+    float64 in [0, 1)).  The second is uniform and independent of the pick, so one
+    stratified number can both pick a row and place a point in it."""
+    u = np.asarray(u, dtype=np.float64)
+    rows = np.minimum(np.searchsorted(cdf, u, side="right"), len(cdf) - 1)
+    below = np.where(rows > 0, cdf[np.maximum(rows - 1, 0)], 0.0)
+    across = np.clip((u - below) / np.maximum(probabilities[rows], 1e-300), 0.0, 1.0 - 1e-12)
+    return rows, across
 
 
 def sample_cosine_directions(normals, rng):
