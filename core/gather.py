@@ -254,16 +254,19 @@ class HitLight:
         (Σ res², 3) array (offsets: image_offsets)."""
         self.levels.append(np.concatenate([image.reshape(-1, 3) for image in images]))
 
-    def _is_looked_up(self, triangle, distance, directions):
+    def _is_looked_up(self, triangle, distance, directions, near_texels=None):
         """(m,) bool: hits read from a lightmap.  Not those on objects without one, nor near
-        hits, nor hits on a face's back: a lightmap holds the light on its front side, and a
-        back-face hit is on the far side of a wall (a ray starting inside coincident or
-        intersecting parts of one object), where the light is the back side's own."""
+        hits (nearer than near_texels texels; None: NEAR_HIT_TEXELS), nor hits on a face's
+        back: a lightmap holds the light on its front side, and a back-face hit is on the
+        far side of a wall (a ray starting inside coincident or intersecting parts of one
+        object), where the light is the back side's own."""
         if distance is None:
             distance = np.full(len(triangle), np.inf, np.float32)
-        return self._lookup(triangle, None, None, distance, directions, None, None, None, check=True)
+        return self._lookup(triangle, None, None, distance, directions, None, None, None, check=True,
+                            near_texels=near_texels)
 
-    def _lookup(self, triangle, u, v, distance, directions, rows, level, hit_albedo, check, out=None):
+    def _lookup(self, triangle, u, v, distance, directions, rows, level, hit_albedo, check, out=None,
+                near_texels=None):
         """_lookup_hits over these hits; arguments it does not read may be None (u, v, rows,
         level and out without `out`: the check alone; distance, directions without check)."""
         def given(x, dtype, columns=0):
@@ -276,7 +279,7 @@ class HitLight:
             given(triangle, np.int32), given(u, np.float32), given(v, np.float32), given(distance, np.float32),
             given(directions, np.float32, 3), given(rows, np.int64), lookup.triangle_target, lookup.triangle_uvs,
             lookup.texel_size, self.geometry.geometric_normals, self.resolutions, self.image_offsets,
-            NEAR_HIT_TEXELS, self.levels[level] if add else np.zeros((0, 3), np.float32),
+            NEAR_HIT_TEXELS if near_texels is None else near_texels, self.levels[level] if add else np.zeros((0, 3), np.float32),
             self.geometry.triangle_albedo, given(hit_albedo, np.float32, 3), check, add,
             out if add else np.zeros((0, 3)))
 
@@ -299,14 +302,18 @@ class HitLight:
             hit_albedo[hit] = self._hit_albedo(triangle[hit], u[hit], v[hit])
         return self._lookup(triangle, u, v, distance, directions, rows, level, hit_albedo, check=True, out=out)
 
-    def prepare(self, triangle, u, v, directions, distance, depth: int, rng):
+    def prepare(self, triangle, u, v, directions, distance, depth: int, rng, chain: int = None):
         """PreparedHits for hits (triangle (m,) ≥ 0, u, v, distance (m,), directions (m, 3))
         whose light will be asked for at levels up to `depth`.
 
         Hits evaluated on the spot get their light samples and one onward cosine ray now
         (rng), so that every level reuses them: a level then costs lookups only.
+        chain: how many generations of evaluated hits may still bounce on (None: as many
+        as `depth` asks).  Past it (chain 0) near hits are read from their lightmap, and
+        the hits still evaluated (back faces, objects without a lightmap) keep their B_0
+        at every level.
         """
-        looked = self._is_looked_up(triangle, distance, directions)
+        looked = self._is_looked_up(triangle, distance, directions, None if chain is None or chain > 0 else 0.0)
         rows = np.flatnonzero(looked).astype(np.int32)
         other = np.flatnonzero(~looked)
         lu, lv = np.asarray(u[rows], np.float32), np.asarray(v[rows], np.float32)
@@ -316,13 +323,15 @@ class HitLight:
                             np.zeros((len(other), 3)))
         if len(other):
             self._prepare_evaluated(hits, triangle[other], np.asarray(u[other], np.float64),
-                                    np.asarray(v[other], np.float64), directions[other], depth, rng)
+                                    np.asarray(v[other], np.float64), directions[other], depth, rng, chain)
         return hits
 
-    def _prepare_evaluated(self, hits, triangle, u, v, directions, depth, rng):
+    def _prepare_evaluated(self, hits, triangle, u, v, directions, depth, rng, chain=None):
         """The evaluated hits' B_0 (direct light by next-event estimation, MIS-weighted
         against one cosine ray that finds the world, emitters and area lights) and, for
-        depth ≥ 1, that ray's own hits prepared to depth − 1."""
+        depth ≥ 1 (and chain None or ≥ 1), that ray's own hits prepared to depth − 1."""
+        if chain is not None:
+            depth, chain = (depth, chain - 1) if chain >= 1 else (0, None)
         points, ground, shading, lifts = hit_frames(self.geometry, triangle, u, v, directions, with_lifts=True)
         origins = offset_ray_origin(points, ground)
         environment = None if self.world is None else self.world.environment
@@ -346,7 +355,7 @@ class HitLight:
             rows = np.flatnonzero(above & (hit_triangle >= 0))
             hits.onward_rows = rows
             hits.onward = self.prepare(hit_triangle[rows], hu[rows], hv[rows], ray_d[rows], hit_t[rows], depth - 1,
-                                       rng)
+                                       rng, chain)
 
     def outgoing_prepared(self, hits: PreparedHits, level: int):
         """(m, 3) float64 ρ · B_level at prepared hits (prepared to a depth ≥ level)."""

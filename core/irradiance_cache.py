@@ -52,6 +52,15 @@ from .texel_rays import contact_states
 from .timing import Stopwatch
 from .vectors import dot
 
+# Generations of hits evaluated on the spot that trace an onward ray from a stratum's
+# hit.  The next hit of such a ray is read from its lightmap even when it is near, and is
+# evaluated (keeping only its own B_0) only on a back face or an object without a
+# lightmap.  Longer chains are rays trapped behind faces (inside a mesh) or between near
+# surfaces, where little light is, and each generation costs every chunk a round of small
+# array operations whatever its number of hits (docs/design_notes.md, The cache's chains
+# of evaluated hits end after one generation).
+EVALUATED_CHAIN = 1
+
 UNBOUNDED = np.float32(1e30)
 # The automatic R_max: a fraction of the object's bounding-box diagonal (but never below
 # 10 R_min, MIN_MAX_RADIUS_FACTOR, so the radii keep a decade to adapt in where R_min is
@@ -586,7 +595,7 @@ class TexelIrradianceCache:
         rng = work_item_rng(self.seed, self.stream, record_hits_item(chunk.iteration_first, chunk.number))
         batch.hit_rows = rows
         batch.prepared = hit_light.prepare(triangle[rows], u[rows].astype(np.float64), v[rows].astype(np.float64),
-                                           batch.directions[rows], t[rows], depth, rng)
+                                           batch.directions[rows], t[rows], depth, rng, chain=EVALUATED_CHAIN)
 
     def _shaded(self, batch, hit_light, level: int):
         """(b, M, N, 3) float32 ρ · B_level at a batch's prepared strata hits (0 for misses

@@ -178,6 +178,47 @@ def test_the_compiled_lookup_reads_what_the_prepared_lookup_reads():
     assert not out[~looked].any()
 
 
+def test_a_chain_of_evaluated_hits_ends_where_the_cache_asks():
+    # The cache lets one generation of evaluated hits bounce on (chain 1 at the strata's
+    # hits); their onward hits (chain 0) are read from their lightmap even when near, and
+    # back faces there keep their own B_0, so no ray is traced onward from them.
+    from gibake.core.tracer import Tracer
+
+    geometry, lights = box_on_floor()
+    lookup = gather.LightmapLookup(geometry, [0, 1], [inst.corner_uvs for inst in geometry.instances], [16, 8])
+    rng = np.random.default_rng(7)
+    m = 3000
+    # From just above the floor in every direction: near hits on the box's sides and the
+    # floor, back faces from inside the box.
+    origins = np.array([0.0, 0.0, 0.05]) + rng.uniform(-1.5, 1.5, (m, 3)) * [1.0, 1.0, 0.0]
+    directions = rng.normal(size=(m, 3))
+    directions /= np.linalg.norm(directions, axis=1, keepdims=True)
+    with Tracer(geometry.vertices, geometry.triangles, threads=1) as tracer:
+        hit_light = gather.HitLight(tracer, geometry, lookup, lights.lights, lights.world)
+        for level in range(3):
+            hit_light.add_level([np.full((16, 16, 3), 0.5 + level, np.float32), np.full((8, 8, 3), 1.0 + level, np.float32)])
+        triangle, distance, u, v = tracer.intersect(origins.astype(np.float32), directions.astype(np.float32))
+        hit = triangle >= 0
+        triangle, distance, u, v, d = triangle[hit], distance[hit], u[hit], v[hit], directions[hit].astype(np.float32)
+        back = np.einsum("ij,ij->i", geometry.geometric_normals[triangle], d) >= 0.0
+        near = hit_light._is_looked_up(triangle, distance, d, 0.0) & ~hit_light._is_looked_up(triangle, distance, d)
+        assert near.sum() > 50 and back.sum() > 50  # both kinds are exercised
+
+        ended = hit_light.prepare(triangle, u, v, d, distance, 2, np.random.default_rng(1), chain=0)
+        np.testing.assert_array_equal(ended.evaluated, np.flatnonzero(back))
+        assert ended.onward is None
+        # B_2 there: the lightmap (times albedo) where looked up, B_0 at the back faces.
+        at_two, at_zero = hit_light.outgoing_prepared(ended, 2), hit_light.outgoing_prepared(ended, 0)
+        np.testing.assert_array_equal(at_two[back], at_zero[back])
+        assert (at_two[near] > at_zero[near]).all()
+
+        going = hit_light.prepare(triangle, u, v, d, distance, 2, np.random.default_rng(1), chain=1)
+        assert set(np.flatnonzero(near)) <= set(going.evaluated)
+        assert going.onward is not None and going.onward.count and going.onward.onward is None
+        everything = hit_light.prepare(triangle, u, v, d, distance, 2, np.random.default_rng(1))
+        assert everything.onward.onward is not None
+
+
 def test_the_lookup_blends_texel_centres_bilinearly():
     image = np.zeros((2, 2, 3), np.float32)
     image[0, 1] = 1.0  # row 0 = v near 0, column 1 = u near 1
