@@ -14,6 +14,10 @@ BSDF materials), RESOLUTION² per object, full light, BOUNCES bounces, exported 
 3. Per adaptive run: its rays per texel (min / mean / max, all passes), relative RMSE,
    and the speed-up at equal error: uniform sampling's time at the run's error (on
    uniform's log–log curve, flagged when extrapolated) over the run's time.
+4. The bound: what the best share of the same rays among the texels would give if every
+   texel's variance were known (allocation_bound), from BOUND_SEEDS uniform bakes of
+   BOUND_SAMPLES rays with different seeds; for any per-texel allocation, and for the
+   two ray counts adaptive sampling gives (S₁ or S).
 
 Outputs: a table on stdout, <out>/adaptive_bench.json and <out>/adaptive_bench.png (relative
 RMSE against wall seconds, log–log).
@@ -24,6 +28,8 @@ import json
 import os
 import time
 
+import numpy as np
+
 from gibake.bench import common
 from gibake.bench.pbgi_bench import bake_once, export, measure, reference
 
@@ -33,6 +39,8 @@ BOUNCES = 3
 UNIFORM = (64, 128, 256)
 ADAPTIVE = ((128, 0.005), (128, 0.02), (256, 0.005), (256, 0.02))
 TARGET = 1.5
+BOUND_SEEDS = 10
+BOUND_SAMPLES = 128
 
 log = common.Logger("adaptive_bench")
 
@@ -74,6 +82,52 @@ def speedups(runs):
             r["uniform_seconds_at_error"] = at
             r["speedup"] = at / r["seconds"]
             r["extrapolated"] = extrapolated
+
+
+def allocation_bound(bakes, mask, exponent, first_fraction=0.25):
+    """{"any", "two_counts"}: the speed-up in rays at equal error over uniform sampling
+    that the best per-texel share of the same mean rays would give, were each texel's
+    variance known: for any counts, and for each texel either a first_fraction of the
+    rays or all of them (adaptive sampling's two counts, the best fraction refined).
+
+    bakes: (s, objects, res, res, 4) float32 uniform bakes with s seeds; mask: their
+    texels; exponent q: a texel's variance falls as n^−q (uniform sampling's curve).
+    With variances v_i the summed variance Σ v_i (n̄/n_i)^q at mean n̄ is least for
+    n_i ∝ v_i^(1/(1+q)), a factor (mean v / mean(v^(1/(1+q)))^(1+q)) below uniform's, which
+    is (that)^(1/q) in rays.  Variances estimated from s seeds spread wider than the true
+    ones and overstate the bound, by about c / (s − 1): the bound is also measured with
+    half the seeds and extrapolated to infinitely many."""
+    luminance = bakes[..., :3].mean(axis=-1)
+
+    def bounds(group):
+        v = np.maximum(group.var(axis=0, ddof=1)[mask].astype(np.float64), 1e-30)
+        any_share = (v.mean() / np.mean(v ** (1.0 / (1.0 + exponent))) ** (1.0 + exponent)) ** (1.0 / exponent)
+        order = np.sort(v)[::-1]
+        cheap = first_fraction ** -exponent  # a texel's variance at the first rays, over its variance at all
+        best = 1.0
+        for f in np.linspace(0.02, 1.0, 50):
+            k = int(round(f * len(v)))
+            total = order[:k].sum() + cheap * order[k:].sum()
+            rays = first_fraction + (1.0 - first_fraction) * k / len(v)
+            best = max(best, (v.sum() / total) ** (1.0 / exponent) / rays)
+        return np.array([any_share, best])
+
+    s = len(bakes)
+    whole = bounds(luminance)
+    half = 0.5 * (bounds(luminance[: s // 2]) + bounds(luminance[s // 2:]))
+    dof, half_dof = s - 1, s // 2 - 1
+    limit = (whole * dof - half * half_dof) / (dof - half_dof)
+    return {"any": float(limit[0]), "two_counts": float(limit[1]), "any_from_seeds": float(whole[0]),
+            "two_counts_from_seeds": float(whole[1]), "seeds": s, "exponent": exponent}
+
+
+def bound_of(scene, threads, runs, mask):
+    """allocation_bound of BOUND_SEEDS uniform bakes, the exponent from uniform's curve."""
+    uniform = sorted((r for r in runs if r["curve"] == "uniform"), key=lambda r: r["settings"]["samples"])
+    slope = np.polyfit(np.log([r["settings"]["samples"] for r in uniform]), np.log([r["rel_rmse"] for r in uniform]), 1)[0]
+    bakes = np.stack([bake_once(scene, "full", "brute", RESOLUTION, threads, seed=100 + k, bounces=BOUNCES,
+                                samples=BOUND_SAMPLES)[1] for k in range(BOUND_SEEDS)])
+    return allocation_bound(bakes, mask, -2.0 * float(slope))
 
 
 def table(runs, noise_rel):
@@ -133,8 +187,14 @@ def main(argv=None):
     noise_rel = noise ** 0.5 / float(ref[..., :3][mask].mean())
     runs = run_all(scene, args.threads, args.rounds, ref, noise, mask)
     speedups(runs)
+    log(f"bound: {BOUND_SEEDS} uniform bakes of {BOUND_SAMPLES} rays")
+    bound = bound_of(scene, args.threads, runs, mask)
     lines = table(runs, noise_rel)
+    lines.append(f"bound with every texel's variance known, in rays at equal error (variance ∝ n^−{bound['exponent']:.2f}): "
+                 f"any per-texel share of the rays {bound['any']:.2f}×, two counts (S/4 or S) {bound['two_counts']:.2f}× "
+                 f"({bound['seeds']} seeds: {bound['any_from_seeds']:.2f}×, {bound['two_counts_from_seeds']:.2f}×)")
     entry = target(runs)
+    entry["bound"] = bound
     if entry["best"] is None:
         lines.append("no adaptive run within uniform sampling's measured errors")
     else:

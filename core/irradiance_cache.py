@@ -502,14 +502,18 @@ class TexelIrradianceCache:
             else:
                 batches = [self._traced_chunk(chunk) for chunk in chunks]
         with self.stopwatch.part("shade"):
-            if shading.with_hemisphere and not hit_light.hemisphere.is_empty:
-                for batch in batches:
-                    batch.hemisphere_radiance = self._hemisphere_radiance(hit_light.hemisphere, batch)
-            if shading.gathered:
-                def prepare(number):
-                    self._prepare_chunk(batches[number], chunks[number], hit_light, shading.depth)
+            with_sky = shading.with_hemisphere and not hit_light.hemisphere.is_empty
 
+            def prepare(number):
+                batch = batches[number]
+                if with_sky:
+                    batch.hemisphere_radiance = self._hemisphere_radiance(hit_light.hemisphere, batch)
+                if shading.gathered:
+                    self._prepare_chunk(batch, chunks[number], hit_light, shading.depth)
+
+            if with_sky or shading.gathered:
                 self.pool.map_in_order(prepare, range(len(batches)))
+            if shading.gathered:
                 radiance = self.pool.map_in_order(lambda batch: self._shaded(batch, hit_light, 0), batches)
             else:
                 radiance = [self.ao_radiance(shading.ao_distance, batch) for batch in batches]

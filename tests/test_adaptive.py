@@ -123,3 +123,21 @@ def test_a_ray_window_without_texels_makes_no_rays():
     window = RayWindow(2, 8, refine_rows_of_item(np.zeros(0, np.int64)))
     texels, origins, directions, lengths, _ = rays.item_rays(0, 5.0, window=window)
     assert origins.shape == (0, 3) and directions.shape == (0, 3) and lengths.shape == (0,)
+
+
+def test_the_benchs_allocation_bound_is_the_optimum_for_known_variances():
+    # adaptive_bench states how much any per-texel share of the rays could gain.  Half the
+    # texels with variance 1 and half with 16, variance ∝ 1/n (exponent 1): n ∝ √v gives
+    # the summed variance (Σ √v)² / N against uniform's Σ v / n̄, a factor 8.5 / 2.5² =
+    # 1.36 in rays.
+    from gibake.bench.adaptive_bench import allocation_bound
+
+    z = np.array([1.0, -1.0] * 5)  # the same noise pattern in every texel: exact variances
+    sigma = np.where(np.arange(64) % 2, 4.0, 1.0).reshape(1, 8, 8)
+    bakes = np.ones((10, 1, 8, 8, 4), np.float32)
+    bakes[..., :3] += (z[:, None, None, None] * sigma)[..., None]
+    bound = allocation_bound(bakes, np.ones((1, 8, 8), bool), 1.0)
+    assert abs(bound["any"] - 8.5 / 2.5 ** 2) < 1e-6
+    # Refine the noisy half: variance 4 · 1 + 16 over rays 1/4 + 3/4 · 1/2 = 5/8, against
+    # uniform's 17 at the same rays: (17 / 20) / (5 / 8) = 1.36.
+    assert abs(bound["two_counts"] - (17 / 20) / (5 / 8)) < 1e-6
