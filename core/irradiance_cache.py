@@ -685,16 +685,17 @@ class TexelIrradianceCache:
         """records_at's (irradiance (b, 3), rotational and translational gradients (b, 3,
         3)) float32 of each batch's records, radii: their final radii (b,) each; the
         re-shading on the tracer's pool."""
+        def shaded(batch):
+            radiance = batch.placement_radiance if not level else self._shaded(batch, hit_light, level)
+            if with_hemisphere and batch.hemisphere_radiance is not None:
+                radiance = radiance + batch.hemisphere_radiance
+            return radiance
+
         with self.stopwatch.part("shade"):
-            if not level:
-                radiance = [batch.placement_radiance for batch in batches]
-            else:
-                radiance = self.pool.map_in_order(lambda batch: self._shaded(batch, hit_light, level), batches)
-            if with_hemisphere:
-                radiance = [r if b.hemisphere_radiance is None else r + b.hemisphere_radiance
-                            for r, b in zip(radiance, batches)]
+            radiance = self.pool.map_in_order(shaded, batches)
         with self.stopwatch.part("records"):
-            return [self._batch_records(b, r, radius) for b, r, radius in zip(batches, radiance, radii, strict=True)]
+            return self.pool.map_in_order(lambda item: self._batch_records(*item),
+                                          list(zip(batches, radiance, radii, strict=True)))
 
     def interpolate_irradiance(self, irradiance):
         """Texel irradiance from each record's own (r, 3) irradiance E (computed elsewhere,
