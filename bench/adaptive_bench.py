@@ -124,7 +124,8 @@ def allocation_bound(bakes, mask, exponent, first_fraction=0.25):
 def bound_of(scene, threads, runs, mask):
     """allocation_bound of BOUND_SEEDS uniform bakes, the exponent from uniform's curve."""
     uniform = sorted((r for r in runs if r["curve"] == "uniform"), key=lambda r: r["settings"]["samples"])
-    slope = np.polyfit(np.log([r["settings"]["samples"] for r in uniform]), np.log([r["rel_rmse"] for r in uniform]), 1)[0]
+    samples, errors = [r["settings"]["samples"] for r in uniform], [r["rel_rmse"] for r in uniform]
+    slope = np.polyfit(np.log(samples), np.log(errors), 1)[0]
     bakes = np.stack([bake_once(scene, "full", "brute", RESOLUTION, threads, seed=100 + k, bounces=BOUNCES,
                                 samples=BOUND_SAMPLES)[1] for k in range(BOUND_SEEDS)])
     return allocation_bound(bakes, mask, -2.0 * float(slope))
@@ -190,9 +191,10 @@ def main(argv=None):
     log(f"bound: {BOUND_SEEDS} uniform bakes of {BOUND_SAMPLES} rays")
     bound = bound_of(scene, args.threads, runs, mask)
     lines = table(runs, noise_rel)
-    lines.append(f"bound with every texel's variance known, in rays at equal error (variance ∝ n^−{bound['exponent']:.2f}): "
-                 f"any per-texel share of the rays {bound['any']:.2f}×, two counts (S/4 or S) {bound['two_counts']:.2f}× "
-                 f"({bound['seeds']} seeds: {bound['any_from_seeds']:.2f}×, {bound['two_counts_from_seeds']:.2f}×)")
+    lines.append(f"bound with every texel's variance known, in rays at equal error "
+                 f"(variance ∝ n^−{bound['exponent']:.2f}): any per-texel share of the rays {bound['any']:.2f}×, "
+                 f"two counts (S/4 or S) {bound['two_counts']:.2f}× ({bound['seeds']} seeds: "
+                 f"{bound['any_from_seeds']:.2f}×, {bound['two_counts_from_seeds']:.2f}×)")
     entry = target(runs)
     entry["bound"] = bound
     if entry["best"] is None:

@@ -279,7 +279,8 @@ class HitLight:
             given(triangle, np.int32), given(u, np.float32), given(v, np.float32), given(distance, np.float32),
             given(directions, np.float32, 3), given(rows, np.int64), lookup.triangle_target, lookup.triangle_uvs,
             lookup.texel_size, self.geometry.geometric_normals, self.resolutions, self.image_offsets,
-            NEAR_HIT_TEXELS if near_texels is None else near_texels, self.levels[level] if add else np.zeros((0, 3), np.float32),
+            NEAR_HIT_TEXELS if near_texels is None else near_texels,
+            self.levels[level] if add else np.zeros((0, 3), np.float32),
             self.geometry.triangle_albedo, given(hit_albedo, np.float32, 3), check, add,
             out if add else np.zeros((0, 3)))
 

@@ -196,7 +196,8 @@ def test_a_chain_of_evaluated_hits_ends_where_the_cache_asks():
     with Tracer(geometry.vertices, geometry.triangles, threads=1) as tracer:
         hit_light = gather.HitLight(tracer, geometry, lookup, lights.lights, lights.world)
         for level in range(3):
-            hit_light.add_level([np.full((16, 16, 3), 0.5 + level, np.float32), np.full((8, 8, 3), 1.0 + level, np.float32)])
+            hit_light.add_level([np.full((16, 16, 3), 0.5 + level, np.float32),
+                                 np.full((8, 8, 3), 1.0 + level, np.float32)])
         triangle, distance, u, v = tracer.intersect(origins.astype(np.float32), directions.astype(np.float32))
         hit = triangle >= 0
         triangle, distance, u, v, d = triangle[hit], distance[hit], u[hit], v[hit], directions[hit].astype(np.float32)
