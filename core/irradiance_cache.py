@@ -693,9 +693,10 @@ class TexelIrradianceCache:
 
         with self.stopwatch.part("shade"):
             radiance = self.pool.map_in_order(shaded, batches)
+        # On this thread: the records' kernels are Numba-parallel themselves, and Numba's
+        # fallback threading layer (workqueue) aborts when two threads launch them at once.
         with self.stopwatch.part("records"):
-            return self.pool.map_in_order(lambda item: self._batch_records(*item),
-                                          list(zip(batches, radiance, radii, strict=True)))
+            return [self._batch_records(b, r, radius) for b, r, radius in zip(batches, radiance, radii, strict=True)]
 
     def interpolate_irradiance(self, irradiance):
         """Texel irradiance from each record's own (r, 3) irradiance E (computed elsewhere,
