@@ -693,8 +693,8 @@ class TexelIrradianceCache:
 
         with self.stopwatch.part("shade"):
             radiance = self.pool.map_in_order(shaded, batches)
-        # On this thread: the records' kernels are Numba-parallel themselves, and Numba's
-        # fallback threading layer (workqueue) aborts when two threads launch them at once.
+        # On this thread: the records' kernels are Numba-parallel themselves and launch one
+        # at a time (core.parallel_kernels), so the pool would only queue them.
         with self.stopwatch.part("records"):
             return [self._batch_records(b, r, radius) for b, r, radius in zip(batches, radiance, radii, strict=True)]
 

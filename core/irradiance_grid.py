@@ -22,6 +22,7 @@ from numba import njit, prange
 
 from .irradiance_records import IrradianceRecords
 from .irradiance_weights import accumulate, empty_results, influence_radii, prepare_queries, record_weight
+from .parallel_kernels import one_at_a_time
 
 # Smaller cells test fewer records per query but store each record in more cells and take
 # longer to build, and the wavefront rebuilds the grid after every batch: 1.5 is near the
@@ -83,6 +84,7 @@ def _counting_sort(keys, owners, cells):
     return starts, grouped
 
 
+@one_at_a_time
 @njit(parallel=True, cache=True)
 def _query(dense, cell_keys, starts, cell_records, entry_positions, entry_normals, entry_radii, origin, cell, dims,
            points, query_normals, epsilons, kappa, use_gradients, positions, normals, irradiance, rotational, translational, weight_radii,
@@ -124,6 +126,7 @@ def _query(dense, cell_keys, starts, cell_records, entry_positions, entry_normal
                        out_counts)
 
 
+@one_at_a_time
 @njit(parallel=True, cache=True)
 def _neighbours(dense, cell_keys, starts, cell_records, entry_positions, entry_normals, entry_radii, origin, cell,
                 dims, points, query_normals, epsilons, kappa, fill, counts, out_ids, out_weights, offsets):
@@ -159,6 +162,7 @@ def _neighbours(dense, cell_keys, starts, cell_records, entry_positions, entry_n
             counts[q] = count
 
 
+@one_at_a_time
 @njit(parallel=True, cache=True)
 def _accumulate_neighbours(offsets, ids, weights, points, query_normals, use_gradients, positions, normals,
                            irradiance, rotational, translational, out_irradiance, out_weight_sums, out_counts):

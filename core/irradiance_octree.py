@@ -23,6 +23,7 @@ from .irradiance_records import IrradianceRecords
 from .irradiance_weights import (
     accumulate, empty_results, influence_radii, prepare_queries, record_weight, sort_by_index,
 )
+from .parallel_kernels import one_at_a_time
 
 # Depth limit: cells of 2^-20 of the scene, far below any texel footprint the cache uses.
 MAX_DEPTH = 20
@@ -136,6 +137,7 @@ def _build(positions, radii, origin, root_size):
     return children[:nodes].copy(), starts, node_records, most
 
 
+@one_at_a_time
 @njit(parallel=True, cache=True)
 def _query(children, starts, node_records, most, origin, root_size, points, query_normals, epsilons, kappa,
            use_gradients, positions, normals, irradiance, rotational, translational, weight_radii,

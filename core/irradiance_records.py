@@ -23,6 +23,7 @@ from dataclasses import dataclass
 import numpy as np
 from numba import njit, prange
 
+from .parallel_kernels import one_at_a_time
 from .vectors import rows_times_frames
 
 # Rays closer than this to the tangent plane are left out of the minimum-distance radius
@@ -66,6 +67,7 @@ def record_strata_directions(count: int, m: int, n: int, rng):
     return out
 
 
+@one_at_a_time
 @njit(parallel=True, cache=True)
 def _strata_directions(xi, out):
     count, m, n = xi.shape[:3]
@@ -96,6 +98,7 @@ def record_irradiance(radiance):
     return out.astype(np.float32)
 
 
+@one_at_a_time
 @njit(parallel=True, cache=True)
 def _irradiance(radiance, out):
     r, m, n, channels = radiance.shape
@@ -124,6 +127,7 @@ def rotational_gradient_local(local_directions, radiance):
     return out.astype(np.float32)
 
 
+@one_at_a_time
 @njit(parallel=True, cache=True)
 def _rotational_gradients(local, radiance, out):
     r, m, n, channels = radiance.shape
@@ -178,6 +182,7 @@ def translational_gradient_local(radiance, hit_distances):
     return out.astype(np.float32)
 
 
+@one_at_a_time
 @njit(parallel=True, cache=True)
 def _translational_gradients(radiance, distances, ring, sector, u, v, out):
     r, m, n, channels = radiance.shape
@@ -230,6 +235,7 @@ def record_validity_radii(local_directions, hit_distances, method="harmonic"):
     return out.astype(np.float32)
 
 
+@one_at_a_time
 @njit(parallel=True, cache=True)
 def _validity_radii(local, distances, method, min_cos, out):
     r, rays = distances.shape
@@ -292,6 +298,7 @@ def guard_translational_gradients(translational, irradiance, raw_radii, radii, m
     return g.astype(np.float32)
 
 
+@one_at_a_time
 @njit(parallel=True, cache=True)
 def _clamp_to_neighbours(query_positions, query_radii, best_in, positions, radii, order, table, cell_keys, starts,
                          origin, cell, dims):
@@ -335,6 +342,7 @@ def _clamp_to_neighbours(query_positions, query_radii, best_in, positions, radii
     return out
 
 
+@one_at_a_time
 @njit(parallel=True, cache=True)
 def _clamp_to_all(query_positions, query_radii, best_in, positions, radii):
     """_clamp_to_neighbours against every record, without a grid (few pairs)."""

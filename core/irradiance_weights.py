@@ -21,6 +21,8 @@ import math
 import numpy as np
 from numba import njit, prange
 
+from .parallel_kernels import one_at_a_time
+
 # Distance-term scale of the textbook weight, which divides |p − p_i| by 2 R_i (other
 # implementations use R_i/2 or 0.8 R_i: docs/algorithms.md, Irradiance caching).  It is
 # only record_weight_radii's default: the irradiance cache passes the scale it was measured
@@ -139,6 +141,7 @@ def accumulate(q, ids, weights, count, px, py, pz, nx, ny, nz, use_gradients, po
     out_counts[q] = count
 
 
+@one_at_a_time
 @njit(parallel=True, cache=True)
 def _interpolate_brute_force(points, query_normals, epsilons, kappa, use_gradients, positions, normals, irradiance,
                              rotational, translational, weight_radii, out_irradiance, out_weight_sums, out_counts):

@@ -303,3 +303,30 @@ def test_full_light_under_a_sky_takes_the_sky_from_the_records():
     (floor_bias, floor_rmse), (box_bias, box_rmse) = relative_errors(cached, reference)
     assert abs(floor_bias) < 0.005 and abs(box_bias) < 0.005
     assert floor_rmse < 0.006 and box_rmse < 0.012
+
+
+def test_the_cache_runs_on_numbas_workqueue_threading_layer():
+    # Where Numba finds neither TBB nor OpenMP it falls back to its workqueue layer, which
+    # terminates the process when two threads launch parallel kernels at once; placement
+    # sizes its chunks' records on the pool's threads (core.parallel_kernels).
+    import subprocess
+    import sys
+
+    tests = os.path.dirname(os.path.abspath(__file__))
+    script = f"""
+import sys
+sys.path.insert(0, {tests!r})
+import numba
+from gibake.core.bake import bake
+from gibake.core.settings import BakeSettings
+from gi_scenes import box_on_floor
+geometry, lights = box_on_floor()
+settings = BakeSettings(lighting="indirect", method="ic", resolution=48, margin=0, bounces=2, record_rays=256,
+                        threads=2)
+result = bake(geometry, [0, 1], settings, scene_lights=lights)
+print("layer", numba.threading_layer(), "records", result.statistics["ic"]["records"])
+"""
+    env = {**os.environ, "NUMBA_THREADING_LAYER": "workqueue"}
+    done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, env=env)
+    assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
+    assert "layer workqueue" in done.stdout and "records" in done.stdout
