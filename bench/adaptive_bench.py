@@ -32,6 +32,7 @@ import numpy as np
 
 from gibake.bench import common
 from gibake.bench.pbgi_bench import bake_once, export, measure, reference
+from gibake.core.adaptive import FIRST_FRACTION
 
 SCENE = "courtyard"
 RESOLUTION = 128
@@ -84,7 +85,7 @@ def speedups(runs):
             r["extrapolated"] = extrapolated
 
 
-def allocation_bound(bakes, mask, exponent, first_fraction=0.25):
+def allocation_bound(bakes, mask, exponent, first_fraction=FIRST_FRACTION):
     """{"any", "two_counts"}: the speed-up in rays at equal error over uniform sampling
     that the best per-texel share of the same mean rays would give, were each texel's
     variance known: for any counts, and for each texel either a first_fraction of the
@@ -193,7 +194,7 @@ def main(argv=None):
     lines = table(runs, noise_rel)
     lines.append(f"bound with every texel's variance known, in rays at equal error "
                  f"(variance ∝ n^−{bound['exponent']:.2f}): any per-texel share of the rays {bound['any']:.2f}×, "
-                 f"two counts (S/4 or S) {bound['two_counts']:.2f}× ({bound['seeds']} seeds: "
+                 f"two counts ({FIRST_FRACTION:g} S or S) {bound['two_counts']:.2f}× ({bound['seeds']} seeds: "
                  f"{bound['any_from_seeds']:.2f}×, {bound['two_counts_from_seeds']:.2f}×)")
     entry = target(runs)
     entry["bound"] = bound

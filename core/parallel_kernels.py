@@ -15,13 +15,12 @@ _LAUNCH = threading.Lock()
 
 
 def one_at_a_time(kernel):
-    """Wrap a Numba `parallel=True` dispatcher so that concurrent launches queue.  The
-    dispatcher itself stays reachable as `.kernel` (for calls from other compiled code)."""
+    """Wrap a Numba `parallel=True` dispatcher (called from Python only) so that
+    concurrent launches queue."""
 
     @functools.wraps(kernel)
     def launch(*args):
         with _LAUNCH:
             return kernel(*args)
 
-    launch.kernel = kernel
     return launch
