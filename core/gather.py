@@ -85,6 +85,21 @@ def _texel_world_size(geometry, start, stop, triangle_uvs, resolution):
         return np.sqrt(np.where(texel_area > 1e-12, world_area / np.maximum(texel_area, 1e-300), np.inf)).astype(np.float32)
 
 
+@njit(nogil=True, cache=True, inline="always")
+def _bilinear_texel(triangle_uvs, t, a, b, res):
+    """Where a hit at barycentric (a, b) of triangle t falls on a res² lightmap: the
+    texel (x0, y0) below and left of it among the texel centres ((i + ½)/res, clamped at
+    the borders: lightmaps are dilated past their charts) and its fractions (fx, fy)
+    towards x0 + 1 and y0 + 1, 0 at the last column or row."""
+    w = 1.0 - a - b
+    uv_x = w * triangle_uvs[t, 0, 0] + a * triangle_uvs[t, 1, 0] + b * triangle_uvs[t, 2, 0]
+    uv_y = w * triangle_uvs[t, 0, 1] + a * triangle_uvs[t, 1, 1] + b * triangle_uvs[t, 2, 1]
+    x = min(max(uv_x * res - 0.5, 0.0), res - 1.0)
+    y = min(max(uv_y * res - 0.5, 0.0), res - 1.0)
+    x0, y0 = min(int(x), res - 1), min(int(y), res - 1)
+    return x0, y0, x - x0, y - y0
+
+
 @njit(nogil=True, cache=True)
 def _lookup_hits(triangle, u, v, distance, directions, rows, triangle_target, triangle_uvs, texel_size,
                  geometric_normals, resolutions, image_offsets, near_texels, image, albedo, hit_albedo, check, add,
@@ -125,16 +140,9 @@ def _lookup_hits(triangle, u, v, distance, directions, rows, triangle_target, tr
         looked[i] = True
         if not add:
             continue
-        a, b = np.float64(u[i]), np.float64(v[i])
-        w = 1.0 - a - b
-        uv_x = w * triangle_uvs[t, 0, 0] + a * triangle_uvs[t, 1, 0] + b * triangle_uvs[t, 2, 0]
-        uv_y = w * triangle_uvs[t, 0, 1] + a * triangle_uvs[t, 1, 1] + b * triangle_uvs[t, 2, 1]
         res = resolutions[number]
-        x = min(max(uv_x * res - 0.5, 0.0), res - 1.0)
-        y = min(max(uv_y * res - 0.5, 0.0), res - 1.0)
-        x0, y0 = min(int(x), res - 1), min(int(y), res - 1)
+        x0, y0, fx, fy = _bilinear_texel(triangle_uvs, t, np.float64(u[i]), np.float64(v[i]), res)
         x1, y1 = min(x0 + 1, res - 1), min(y0 + 1, res - 1)
-        fx, fy = x - x0, y - y0
         base = image_offsets[number]
         t00, t01 = base + y0 * res + x0, base + y0 * res + x1
         t10, t11 = base + y1 * res + x0, base + y1 * res + x1
@@ -152,25 +160,66 @@ _NO_LIGHT = np.zeros((0, 3))
 
 
 @njit(nogil=True, cache=True)
-def _evaluated_light(evaluated, direct, albedo, onward_rows, onward, out):
-    """out[evaluated[i]] = ρ_i · (direct_i + what the hit's onward ray brings back) for
-    the hits evaluated on the spot (PreparedHits.evaluated (b,), direct (b, 3) float64,
-    albedo (b, 3) float32; onward (c, 3) float64 at rows onward_rows (c,) of them, or
-    empty), in one pass without the GIL: run at every level for every stratum chunk,
-    the array operations it replaces cost more than the lookups beside it.  Same
-    operations in the same order as the array form, so the same bits."""
+def _prepared_texels(triangle, u, v, triangle_target, triangle_uvs, resolutions, image_offsets, texel, fraction):
+    """For hits that are read from lightmaps at every level (triangle (a,) int32 on a
+    target, Embree u, v (a,) float32): texel (a,) int32 the index in the levels' arrays
+    of the texel below and left of the hit (_bilinear_texel), fraction (a, 2) float32
+    its fx, fy.  Worked out once, so that a level's lookup reads only the image."""
+    for i in range(triangle.shape[0]):
+        t = triangle[i]
+        number = triangle_target[t]
+        res = resolutions[number]
+        x0, y0, fx, fy = _bilinear_texel(triangle_uvs, t, np.float64(u[i]), np.float64(v[i]), res)
+        texel[i] = image_offsets[number] + y0 * res + x0
+        fraction[i, 0] = fx
+        fraction[i, 1] = fy
+
+
+@njit(nogil=True, cache=True)
+def _prepared_lookups(looked_up, triangle, texel, fraction, looked_albedo, rows, triangle_target, resolutions, image,
+                      albedo, out):
+    """out[rows[looked_up[i]]] += ρ · the bilinear lookup of `image` at prepared hits
+    (PreparedHits' looked_up, triangle, texel, fraction, looked_albedo; ρ per hit where
+    looked_albedo is (a, 3), else albedo (T, 3) per triangle); rows (count,) int32, or
+    empty: out's rows are the hits'.  out (·, 3) float32 or float64.  A fraction is 0
+    at a lightmap's last column or row (_bilinear_texel), and the texel beyond it is
+    then not read."""
+    per_hit = looked_albedo.shape[0] == looked_up.shape[0]
+    through = rows.shape[0] > 0
+    for i in range(looked_up.shape[0]):
+        t = triangle[i]
+        t00 = texel[i]
+        fx, fy = np.float64(fraction[i, 0]), np.float64(fraction[i, 1])
+        t01 = t00 + 1 if fx > 0.0 else t00
+        t10 = t00 + resolutions[triangle_target[t]] if fy > 0.0 else t00
+        t11 = t10 + (t01 - t00)
+        w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
+        r = rows[looked_up[i]] if through else looked_up[i]
+        for k in range(3):
+            rho = looked_albedo[i, k] if per_hit else albedo[t, k]
+            out[r, k] += rho * (w00 * image[t00, k] + w01 * image[t01, k] + w10 * image[t10, k]
+                                + w11 * image[t11, k])
+
+
+@njit(nogil=True, cache=True)
+def _evaluated_light(evaluated, direct, albedo, onward_rows, onward, rows, out):
+    """out[rows[evaluated[i]]] += ρ_i · (direct_i + what the hit's onward ray brings
+    back) for the hits evaluated on the spot (PreparedHits.evaluated (b,), direct (b, 3)
+    float64, albedo (b, 3) float32; onward (c, 3) float64 at the ascending rows
+    onward_rows (c,) of them, or empty; rows as _prepared_lookups'), in one pass without
+    the GIL: run at every level for every stratum chunk, the array operations it
+    replaces cost more than the lookups beside it."""
+    through = rows.shape[0] > 0
+    j = 0
     for i in range(evaluated.shape[0]):
-        r = evaluated[i]
-        for k in range(3):
-            out[r, k] = direct[i, k]
-    for j in range(onward_rows.shape[0]):
-        r = evaluated[onward_rows[j]]
-        for k in range(3):
-            out[r, k] += onward[j, k]
-    for i in range(evaluated.shape[0]):
-        r = evaluated[i]
-        for k in range(3):
-            out[r, k] *= albedo[i, k]
+        x0, x1, x2 = direct[i, 0], direct[i, 1], direct[i, 2]
+        if j < onward_rows.shape[0] and onward_rows[j] == i:
+            x0, x1, x2 = x0 + onward[j, 0], x1 + onward[j, 1], x2 + onward[j, 2]
+            j += 1
+        r = rows[evaluated[i]] if through else evaluated[i]
+        out[r, 0] += x0 * albedo[i, 0]
+        out[r, 1] += x1 * albedo[i, 1]
+        out[r, 2] += x2 * albedo[i, 2]
 
 
 def bilinear_lookup(image, uv):
@@ -204,8 +253,9 @@ class PreparedHits:
     """Hits whose light is wanted at several levels (the strata of cache records): what
     does not change between levels is worked out once.
 
-    looked_up: (a,) int32 rows of hits read from lightmaps, on `triangle` (a,) int32 at
-    Embree `u`, `v` (a,) float32 (16 B a hit: the cache keeps one per stratum), with
+    looked_up: (a,) int32 rows of hits read from lightmaps, on `triangle` (a,) int32,
+    where they fall on the lightmap: `texel` (a,) int32 (in HitLight.levels' arrays) and
+    `fraction` (a, 2) float32 (20 B a hit: the cache keeps one per stratum), with
     looked_albedo (a, 3) float32 where albedo is textured, else (0, 3) (per triangle).
     evaluated: (b,) rows evaluated on the spot, their albedo (b, 3) float32 and direct
     (b, 3) float64, their B_0 (light samples and what one cosine ray from them finds of
@@ -217,8 +267,8 @@ class PreparedHits:
     count: int
     looked_up: np.ndarray
     triangle: np.ndarray
-    u: np.ndarray
-    v: np.ndarray
+    texel: np.ndarray
+    fraction: np.ndarray
     looked_albedo: np.ndarray
     evaluated: np.ndarray
     albedo: np.ndarray
@@ -317,9 +367,14 @@ class HitLight:
         looked = self._is_looked_up(triangle, distance, directions, None if chain is None or chain > 0 else 0.0)
         rows = np.flatnonzero(looked).astype(np.int32)
         other = np.flatnonzero(~looked)
+        looked_triangle = triangle[rows].astype(np.int32)
         lu, lv = np.asarray(u[rows], np.float32), np.asarray(v[rows], np.float32)
-        hits = PreparedHits(len(triangle), rows, triangle[rows].astype(np.int32), lu, lv,
-                            self._hit_albedo(triangle[rows], lu, lv), other,
+        texel, fraction = np.zeros(len(rows), np.int32), np.zeros((len(rows), 2), np.float32)
+        lookup = self.lookup
+        _prepared_texels(looked_triangle, lu, lv, lookup.triangle_target, lookup.triangle_uvs, self.resolutions,
+                         self.image_offsets, texel, fraction)
+        hits = PreparedHits(len(triangle), rows, looked_triangle, texel, fraction,
+                            self._hit_albedo(looked_triangle, lu, lv), other,
                             self.geometry.albedo_at(triangle[other], u[other], v[other]).astype(np.float32),
                             np.zeros((len(other), 3)))
         if len(other):
@@ -358,18 +413,23 @@ class HitLight:
             hits.onward = self.prepare(hit_triangle[rows], hu[rows], hv[rows], ray_d[rows], hit_t[rows], depth - 1,
                                        rng, chain)
 
-    def outgoing_prepared(self, hits: PreparedHits, level: int):
-        """(m, 3) float64 ρ · B_level at prepared hits (prepared to a depth ≥ level)."""
-        values = np.zeros((hits.count, 3))
+    def outgoing_prepared(self, hits: PreparedHits, level: int, out=None, rows=None):
+        """ρ · B_level at prepared hits (prepared to a depth ≥ level): (m, 3) float64; or
+        added into out[rows[i]] for hit i (out (·, 3) float32 or float64, rows (m,) int32:
+        the cache's strata, written in place) and out returned."""
+        if out is None:
+            out, rows = np.zeros((hits.count, 3)), None
+        rows = _NO_ROWS if rows is None else rows
         if len(hits.evaluated):
             onward_rows, onward = _NO_ROWS, _NO_LIGHT
             if level >= 1 and hits.onward is not None and hits.onward.count:
                 onward_rows, onward = hits.onward_rows, self.outgoing_prepared(hits.onward, level - 1)
-            _evaluated_light(hits.evaluated, hits.direct, hits.albedo, onward_rows, onward, values)
+            _evaluated_light(hits.evaluated, hits.direct, hits.albedo, onward_rows, onward, rows, out)
         if len(hits.looked_up):
-            self._lookup(hits.triangle, hits.u, hits.v, None, None, hits.looked_up, level, hits.looked_albedo,
-                         check=False, out=values)
-        return values
+            _prepared_lookups(hits.looked_up, hits.triangle, hits.texel, hits.fraction, hits.looked_albedo, rows,
+                              self.lookup.triangle_target, self.resolutions, self.levels[level],
+                              self.geometry.triangle_albedo, out)
+        return out
 
     def outgoing(self, triangle, u, v, directions, level: int, rng, distance=None):
         """(m, 3) float64 ρ(h) · B_level(h) at hits (triangle (m,) ≥ 0, u, v (m,),

@@ -40,8 +40,8 @@ from .contact import FREE, FULL, points_in_contact
 from .irradiance_grid import IrradianceGrid
 from .irradiance_records import (
     IrradianceRecords, clamp_added_radii_to_neighbours, clamp_validity_radii, gradients_to_world,
-    guard_translational_gradients, record_irradiance, record_strata_directions, record_validity_radii,
-    rotational_gradient_local, strata_shape, strata_to_world, translational_gradient_local,
+    guard_translational_gradients, record_irradiance, record_strata_directions, record_sums, record_validity_radii,
+    strata_shape, strata_to_world, translational_gradient_local,
 )
 from .irradiance_weights import behind_epsilons, record_weight_radii
 from .irradiance_octree import IrradianceOctree
@@ -597,18 +597,20 @@ class TexelIrradianceCache:
         rows = np.flatnonzero(triangle >= 0)
         u, v, t = batch.hit_u.reshape(-1), batch.hit_v.reshape(-1), batch.hit_distances.reshape(-1)
         rng = work_item_rng(self.seed, self.stream, record_hits_item(chunk.iteration_first, chunk.number))
-        batch.hit_rows = rows
+        batch.hit_rows = rows.astype(np.int32)
         batch.prepared = hit_light.prepare(triangle[rows], u[rows].astype(np.float64), v[rows].astype(np.float64),
                                            batch.directions[rows], t[rows], depth, rng, chain=EVALUATED_CHAIN)
 
-    def _shaded(self, batch, hit_light, level: int):
+    def _shaded(self, batch, hit_light, level: int, base=None):
         """(b, M, N, 3) float32 ρ · B_level at a batch's prepared strata hits (0 for misses
-        and dead strata; float32 as the records' irradiance and gradients: at 1024 rays per
-        record float64 here would cost 24 B per stratum)."""
-        out = np.zeros((*batch.hit_triangles.shape, 3), np.float32)
+        and dead strata), plus `base` ((b, M, N, 3) float32) where given.  float32 as the
+        records' irradiance and gradients: at 1024 rays per record float64 here would cost
+        24 B per stratum; written in place by the lookups, since a fresh array per hit
+        and a scatter cost more than the lookups themselves."""
+        out = np.zeros((*batch.hit_triangles.shape, 3), np.float32) if base is None else base.copy()
         flat = out.view()
         flat.shape = (-1, 3)  # raises rather than copy: the rows must land in out
-        flat[batch.hit_rows] = hit_light.outgoing_prepared(batch.prepared, level)
+        hit_light.outgoing_prepared(batch.prepared, level, flat, batch.hit_rows)
         return out
 
     def radius_statistics(self):
@@ -686,10 +688,10 @@ class TexelIrradianceCache:
         3)) float32 of each batch's records, radii: their final radii (b,) each; the
         re-shading on the tracer's pool."""
         def shaded(batch):
-            radiance = batch.placement_radiance if not level else self._shaded(batch, hit_light, level)
-            if with_hemisphere and batch.hemisphere_radiance is not None:
-                radiance = radiance + batch.hemisphere_radiance
-            return radiance
+            sky = batch.hemisphere_radiance if with_hemisphere else None
+            if level:
+                return self._shaded(batch, hit_light, level, sky)
+            return batch.placement_radiance if sky is None else batch.placement_radiance + sky
 
         with self.stopwatch.part("shade"):
             radiance = self.pool.map_in_order(shaded, batches)
@@ -755,16 +757,16 @@ class TexelIrradianceCache:
         one batch's records from its strata's radiance (b, M, N, 3) and their final radii
         (b,)."""
         s = self.settings
-        irradiance = record_irradiance(radiance)
         if not s.gradients:
+            irradiance = record_irradiance(radiance)
             zeros = np.zeros((len(irradiance), 3, 3), np.float32)
             return irradiance, zeros, zeros
         frames = batch.frames
         min_radii = self.min_radii[batch.rows]
         distances = np.where(batch.dead, np.inf, batch.hit_distances)
         distances = np.maximum(distances, (GRADIENT_DISTANCE_FLOOR * min_radii)[:, None, None])
-        rotational = gradients_to_world(rotational_gradient_local(batch.local_directions, radiance), frames)
-        translational = gradients_to_world(translational_gradient_local(radiance, distances), frames)
+        irradiance, rotational, translational = record_sums(radiance, batch.local_directions, distances)
+        rotational, translational = gradients_to_world(rotational, frames), gradients_to_world(translational, frames)
         # Every record's first-order term is limited, not only those raised to R_min: a
         # record near a corner meets the adjacent wall at tiny distances, and 1/d gradients
         # there would throw texels at its rim far off (raw radius 0 marks every record as

@@ -92,24 +92,7 @@ def strata_to_world(local_directions, frames):
 
 def record_irradiance(radiance):
     """E = π/(MN) Σ_jk L_jk.  radiance: (r, M, N, C) float32.  Returns (r, C) float32."""
-    radiance = np.ascontiguousarray(radiance, np.float32)
-    out = np.zeros((radiance.shape[0], radiance.shape[-1]), np.float64)
-    _irradiance(radiance, out)
-    return out.astype(np.float32)
-
-
-@one_at_a_time
-@njit(parallel=True, cache=True)
-def _irradiance(radiance, out):
-    r, m, n, channels = radiance.shape
-    scale = math.pi / (m * n)
-    for i in prange(r):
-        for j in range(m):
-            for k in range(n):
-                for c in range(channels):
-                    out[i, c] += radiance[i, j, k, c]
-        for c in range(channels):
-            out[i, c] *= scale
+    return record_sums(radiance)[0]
 
 
 def rotational_gradient_local(local_directions, radiance):
@@ -121,31 +104,7 @@ def rotational_gradient_local(local_directions, radiance):
     centre).  local_directions: (r, M, N, 3) float32; radiance: (r, M, N, C) float32.
     Returns (r, 3, C) float32 (local axis, channel); the normal row is 0.
     """
-    radiance = np.ascontiguousarray(radiance, np.float32)
-    out = np.zeros((radiance.shape[0], 3, radiance.shape[-1]), np.float64)
-    _rotational_gradients(np.ascontiguousarray(local_directions, np.float32), radiance, out)
-    return out.astype(np.float32)
-
-
-@one_at_a_time
-@njit(parallel=True, cache=True)
-def _rotational_gradients(local, radiance, out):
-    r, m, n, channels = radiance.shape
-    scale = math.pi / (m * n)
-    for i in prange(r):
-        for j in range(m):
-            for k in range(n):
-                # cos θ > 0 for every stratum except at ξ1 → 1 in the last ring; the floor
-                # only stops a division by zero there.
-                inv_cos = 1.0 / max(float(local[i, j, k, 2]), 1e-9)
-                ax = -local[i, j, k, 1] * inv_cos
-                ay = local[i, j, k, 0] * inv_cos
-                for c in range(channels):
-                    out[i, 0, c] += ax * radiance[i, j, k, c]
-                    out[i, 1, c] += ay * radiance[i, j, k, c]
-        for c in range(channels):
-            out[i, 0, c] *= scale
-            out[i, 1, c] *= scale
+    return record_sums(radiance, local_directions=local_directions)[1]
 
 
 def translational_gradient_local(radiance, hit_distances):
@@ -164,8 +123,25 @@ def translational_gradient_local(radiance, hit_distances):
     radiance: (r, M, N, C) float32; hit_distances: (r, M, N) float32, inf for misses.
     Returns (r, 3, C) float32 (local axis, channel); the normal row is 0.
     """
+    return record_sums(radiance, hit_distances=hit_distances)[2]
+
+
+def record_sums(radiance, local_directions=None, hit_distances=None):
+    """A record's sums over its strata in one pass: (E (r, C), ∇r E (r, 3, C), ∇t E (r, 3,
+    C)) float32 as record_irradiance, rotational_gradient_local and
+    translational_gradient_local define them, a gradient left 0 where its input
+    (local_directions (r, M, N, 3), hit_distances (r, M, N)) is None.  Each bounce needs
+    all three of every record, and one pass reads the strata's radiance once.
+    radiance: (r, M, N, C) float32, C ≤ 3."""
     radiance = np.ascontiguousarray(radiance, np.float32)
-    r, m, n = radiance.shape[:3]
+    r, m, n, channels = radiance.shape
+    if not 1 <= channels <= 3:
+        raise ValueError(f"records carry 1 to 3 channels, not {channels}")
+    rotational, translational = local_directions is not None, hit_distances is not None
+    local = (np.ascontiguousarray(local_directions, np.float32) if rotational
+             else np.zeros((0, m, n, 3), np.float32))
+    distances = (np.ascontiguousarray(hit_distances, np.float32) if translational
+                 else np.zeros((0, m, n), np.float32))
     j = np.arange(m, dtype=np.float64)
     k = np.arange(n, dtype=np.float64)
     # Ring boundary θ_j− (between rings j − 1 and j): 2π/N cos²θ_j− sin θ_j−.
@@ -177,35 +153,70 @@ def translational_gradient_local(radiance, hit_distances):
     boundary = 2.0 * math.pi * k / n + 0.5 * math.pi
     u = np.stack([np.cos(centre), np.sin(centre)], axis=-1)
     v = np.stack([np.cos(boundary), np.sin(boundary)], axis=-1)
-    out = np.zeros((r, 3, radiance.shape[-1]), np.float64)
-    _translational_gradients(radiance, np.ascontiguousarray(hit_distances, np.float32), ring, sector, u, v, out)
-    return out.astype(np.float32)
+    irradiance = np.zeros((r, channels), np.float64)
+    rotation = np.zeros((r, 3, channels), np.float64)
+    translation = np.zeros((r, 3, channels), np.float64)
+    _strata_sums(radiance, local, distances, ring, sector, u, v, rotational, translational, irradiance, rotation,
+                 translation)
+    return irradiance.astype(np.float32), rotation.astype(np.float32), translation.astype(np.float32)
 
 
 @one_at_a_time
 @njit(parallel=True, cache=True)
-def _translational_gradients(radiance, distances, ring, sector, u, v, out):
+def _strata_sums(radiance, local, distances, ring, sector, u, v, rotational, translational, irradiance, rotation,
+                 translation):
+    """record_sums' pass, for C ≤ 3 channels.  Each record's sums are kept in scalars
+    until its last stratum: summed into the output arrays, every term would wait on the
+    store of the one before (Numba cannot tell that they do not alias the input)."""
     r, m, n, channels = radiance.shape
+    scale = math.pi / (m * n)
     for i in prange(r):
+        e0 = e1 = e2 = 0.0
+        rx0 = rx1 = rx2 = ry0 = ry1 = ry2 = 0.0
+        tx0 = tx1 = tx2 = ty0 = ty1 = ty2 = 0.0
         for j in range(m):
             for k in range(n):
-                previous = k - 1 if k > 0 else n - 1
+                l0 = np.float64(radiance[i, j, k, 0])
+                l1 = np.float64(radiance[i, j, k, 1]) if channels > 1 else 0.0
+                l2 = np.float64(radiance[i, j, k, 2]) if channels > 2 else 0.0
+                e0, e1, e2 = e0 + l0, e1 + l1, e2 + l2
+                if rotational:
+                    # cos θ > 0 for every stratum except at ξ1 → 1 in the last ring; the
+                    # floor only stops a division by zero there.
+                    inv_cos = 1.0 / max(float(local[i, j, k, 2]), 1e-9)
+                    ax = -local[i, j, k, 1] * inv_cos
+                    ay = local[i, j, k, 0] * inv_cos
+                    rx0, rx1, rx2 = rx0 + ax * l0, rx1 + ax * l1, rx2 + ax * l2
+                    ry0, ry1, ry2 = ry0 + ay * l0, ry1 + ay * l1, ry2 + ay * l2
+                if not translational:
+                    continue
                 if j >= 1:
                     closest = min(distances[i, j, k], distances[i, j - 1, k])
                     if closest < np.inf:
                         w = ring[j] / max(float(closest), 1e-30)
-                        for c in range(channels):
-                            step = w * (radiance[i, j, k, c] - radiance[i, j - 1, k, c])
-                            out[i, 0, c] += u[k, 0] * step
-                            out[i, 1, c] += u[k, 1] * step
+                        s0 = w * (l0 - radiance[i, j - 1, k, 0])
+                        s1 = w * (l1 - radiance[i, j - 1, k, 1]) if channels > 1 else 0.0
+                        s2 = w * (l2 - radiance[i, j - 1, k, 2]) if channels > 2 else 0.0
+                        tx0, tx1, tx2 = tx0 + u[k, 0] * s0, tx1 + u[k, 0] * s1, tx2 + u[k, 0] * s2
+                        ty0, ty1, ty2 = ty0 + u[k, 1] * s0, ty1 + u[k, 1] * s1, ty2 + u[k, 1] * s2
                 if n > 1:
+                    previous = k - 1 if k > 0 else n - 1
                     closest = min(distances[i, j, k], distances[i, j, previous])
                     if closest < np.inf:
                         w = sector[j] / max(float(closest), 1e-30)
-                        for c in range(channels):
-                            step = w * (radiance[i, j, k, c] - radiance[i, j, previous, c])
-                            out[i, 0, c] += v[k, 0] * step
-                            out[i, 1, c] += v[k, 1] * step
+                        s0 = w * (l0 - radiance[i, j, previous, 0])
+                        s1 = w * (l1 - radiance[i, j, previous, 1]) if channels > 1 else 0.0
+                        s2 = w * (l2 - radiance[i, j, previous, 2]) if channels > 2 else 0.0
+                        tx0, tx1, tx2 = tx0 + v[k, 0] * s0, tx1 + v[k, 0] * s1, tx2 + v[k, 0] * s2
+                        ty0, ty1, ty2 = ty0 + v[k, 1] * s0, ty1 + v[k, 1] * s1, ty2 + v[k, 1] * s2
+        sums = ((e0, rx0, ry0, tx0, ty0), (e1, rx1, ry1, tx1, ty1), (e2, rx2, ry2, tx2, ty2))
+        for c in range(channels):
+            e, rx, ry, tx, ty = sums[c]
+            irradiance[i, c] = e * scale
+            rotation[i, 0, c] = rx * scale
+            rotation[i, 1, c] = ry * scale
+            translation[i, 0, c] = tx
+            translation[i, 1, c] = ty
 
 
 def gradients_to_world(local_gradients, frames):

@@ -176,6 +176,14 @@ def test_the_compiled_lookup_reads_what_the_prepared_lookup_reads():
     assert 0.2 * len(looked) < looked.sum() < 0.95 * len(looked)  # both kinds are exercised
     np.testing.assert_allclose(out[looked], expected[looked], rtol=1e-5, atol=1e-7)
     assert not out[~looked].any()
+    # The cache's strata take the values in place: added into rows of a float32 array.
+    rows = rng.permutation(2 * len(triangle))[:len(triangle)].astype(np.int32)
+    strata = np.full((2 * len(triangle), 3), 0.25, np.float32)
+    assert hit_light.outgoing_prepared(prepared, 0, strata, rows) is strata
+    np.testing.assert_allclose(strata[rows], 0.25 + expected, rtol=1e-6, atol=1e-7)
+    untouched = np.ones(len(strata), bool)
+    untouched[rows] = False
+    assert (strata[untouched] == 0.25).all()
 
 
 def test_a_chain_of_evaluated_hits_ends_where_the_cache_asks():

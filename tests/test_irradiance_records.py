@@ -9,7 +9,7 @@ import pytest
 
 from gibake.core.irradiance_records import (
     MIN_RADIUS_ELEVATION_DEGREES, clamp_radii_to_neighbours, clamp_validity_radii, gradients_to_world,
-    guard_translational_gradients, record_irradiance, record_strata_directions, record_validity_radii,
+    guard_translational_gradients, record_irradiance, record_strata_directions, record_sums, record_validity_radii,
     records_from_strata, rotational_gradient_local, strata_shape, strata_to_world, translational_gradient_local,
 )
 from gibake.core.sampling import randomly_rotated_frames
@@ -369,6 +369,20 @@ def test_compiled_gradients_equal_the_numpy_transcription():
     assert one_channel.shape == (30, 3, 1) and np.allclose(one_channel[..., 0],
                                                            numpy_translational_gradient(radiance, distances)[..., 0],
                                                            rtol=1e-5, atol=1e-5)
+    # The cache asks for all three sums of a record in one pass: each as asked alone,
+    # for every channel count a record can carry.
+    for channels in (1, 2, 3):
+        part = radiance[..., :channels]
+        together = record_sums(part, local, distances)
+        alone = (record_irradiance(part), rotational_gradient_local(local, part),
+                 translational_gradient_local(part, distances))
+        for got, expected in zip(together, alone, strict=True):
+            assert got.shape == expected.shape and got.shape[-1] == channels
+            np.testing.assert_array_equal(got, expected)
+        assert np.allclose(together[2], numpy_translational_gradient(radiance, distances)[..., :channels], rtol=1e-5,
+                           atol=1e-5 * np.abs(together[2]).max())
+    with pytest.raises(ValueError, match="1 to 3 channels"):
+        record_sums(np.zeros((1, m, n, 4), np.float32))
 
 
 def test_neighbour_clamp_of_added_records_equals_clamping_all_again():
