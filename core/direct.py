@@ -260,20 +260,18 @@ class HemisphereLight:
                 pdf = emitters.area_pdf(emitter_rows) * distance[rows].astype(np.float64) ** 2 / cos_light
             emitted = emitters.radiance_at(emitter_rows, u[rows].astype(np.float64), v[rows].astype(np.float64))
             radiance[rows] += emitted * power_heuristic(cosine_pdf[rows], pdf)[:, None]
-        if self.area_lights:
-            start, d = origins.astype(np.float64), directions.astype(np.float64)
-            for light in self.area_lights:
-                along = intersect_area_light(light, start, d)
-                seen = np.isfinite(along)
-                if light.casts_shadow:
-                    seen &= (triangle < 0) | (along < distance)
-                rows = np.flatnonzero(seen)
-                if not len(rows):
-                    continue
-                cos_light = -dot(d[rows], np.asarray(light.normal, dtype=np.float64))
-                with np.errstate(divide="ignore"):
-                    pdf = along[rows] ** 2 / (max(light.area, 1e-300) * cos_light)
-                radiance[rows] += light.radiance[None, :] * power_heuristic(cosine_pdf[rows], pdf)[:, None]
+        for light in self.area_lights:
+            along = intersect_area_light(light, origins, directions)
+            seen = np.isfinite(along)
+            if light.casts_shadow:
+                seen &= (triangle < 0) | (along < distance)
+            rows = np.flatnonzero(seen)
+            if not len(rows):
+                continue
+            cos_light = -dot(directions[rows].astype(np.float64), np.asarray(light.normal, dtype=np.float64))
+            with np.errstate(divide="ignore"):
+                pdf = along[rows] ** 2 / (max(light.area, 1e-300) * cos_light)
+            radiance[rows] += light.radiance[None, :] * power_heuristic(cosine_pdf[rows], pdf)[:, None]
         return radiance
 
     def along_rays(self, tracer, origins, directions, cosine_pdf, lengths=UNBOUNDED):

@@ -41,7 +41,7 @@ from .irradiance_grid import IrradianceGrid
 from .irradiance_records import (
     IrradianceRecords, clamp_added_radii_to_neighbours, clamp_validity_radii, gradients_to_world,
     guard_translational_gradients, record_irradiance, record_strata_directions, record_sums, record_validity_radii,
-    strata_shape, strata_to_world, translational_gradient_local,
+    strata_shape, strata_to_world,
 )
 from .irradiance_weights import behind_epsilons, record_weight_radii
 from .irradiance_octree import IrradianceOctree
@@ -580,10 +580,9 @@ class TexelIrradianceCache:
         # Radiance's limit R ≤ E / |∇t E|: where light changes fast (a shadow's edge seen
         # across the floor, the wall beside a corner) records shrink until the first-order
         # term could at most double or cancel their value.
-        radiance = batch.placement_radiance
-        irradiance = record_irradiance(radiance).astype(np.float64).mean(axis=1)
         counted = np.where(batch.dead, np.inf, batch.hit_distances)
-        gradient = translational_gradient_local(radiance, counted).astype(np.float64).mean(axis=2)
+        irradiance, _, gradient = record_sums(batch.placement_radiance, hit_distances=counted)
+        irradiance, gradient = irradiance.astype(np.float64).mean(axis=1), gradient.astype(np.float64).mean(axis=2)
         magnitude = np.linalg.norm(gradient, axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):
             limit = np.where(magnitude > 0.0, irradiance / magnitude, np.inf)

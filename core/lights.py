@@ -294,21 +294,40 @@ def intersect_area_light(light: AreaLight, origins, directions):
     """Where rays meet the emitting (front) side of an area light: distances (m,) float64,
     inf where they miss it (behind the light, outside its shape, or travelling away).
 
-    origins, directions: (m, 3) float64, directions unit.  Area lights are not geometry in
-    the tracer, so the cosine rays of MIS find them here.
+    origins, directions: (m, 3) float32 or float64, directions unit (float32 is widened
+    as astype(float64) would).  Area lights are not geometry in the tracer, so the
+    cosine rays of MIS find them here.
     """
-    normal = np.asarray(light.normal, dtype=np.float64)
-    facing = dot(directions, normal)  # < 0: the ray travels against the emission, toward the front
-    offset = np.asarray(light.centre, dtype=np.float64) - origins
-    with np.errstate(divide="ignore", invalid="ignore"):
-        distance = np.where(facing < 0.0, dot(offset, normal) / facing, np.inf)
-    distance = np.where(distance > 0.0, distance, np.inf)
-    finite = np.isfinite(distance)
-    local = origins + directions * np.where(finite, distance, 0.0)[:, None] - light.centre
-    a = dot(local, light.axis_u) / max(float(dot(light.axis_u, light.axis_u)), 1e-300)
-    b = dot(local, light.axis_v) / max(float(dot(light.axis_v, light.axis_v)), 1e-300)
-    if light.shape in ("DISK", "ELLIPSE"):
-        inside = a * a + b * b <= 1.0
-    else:
-        inside = (np.abs(a) <= 1.0) & (np.abs(b) <= 1.0)
-    return np.where(finite & inside, distance, np.inf)
+    out = np.empty(len(origins), np.float64)
+    centre, normal, axis_u, axis_v = (np.asarray(x, dtype=np.float64)
+                                      for x in (light.centre, light.normal, light.axis_u, light.axis_v))
+    _area_light_distances(np.ascontiguousarray(origins), np.ascontiguousarray(directions), centre, normal, axis_u,
+                          axis_v, light.shape in ("DISK", "ELLIPSE"), out)
+    return out
+
+
+@njit(nogil=True, cache=True)
+def _area_light_distances(origins, directions, centre, normal, axis_u, axis_v, disk, out):
+    """intersect_area_light per ray, compiled: every cosine ray of a cache record's strata
+    and of a texel's hemisphere asks it, and in NumPy its dozen (m, 3) temporaries cost
+    more than the rays' shading beside it.  The same operations in the same order as
+    the array form it replaced, so the same bits."""
+    uu = max(axis_u[0] * axis_u[0] + axis_u[1] * axis_u[1] + axis_u[2] * axis_u[2], 1e-300)
+    vv = max(axis_v[0] * axis_v[0] + axis_v[1] * axis_v[1] + axis_v[2] * axis_v[2], 1e-300)
+    for i in range(origins.shape[0]):
+        o0, o1, o2 = np.float64(origins[i, 0]), np.float64(origins[i, 1]), np.float64(origins[i, 2])
+        d0, d1, d2 = np.float64(directions[i, 0]), np.float64(directions[i, 1]), np.float64(directions[i, 2])
+        facing = d0 * normal[0] + d1 * normal[1] + d2 * normal[2]  # < 0: toward the front
+        out[i] = np.inf
+        if not facing < 0.0:
+            continue
+        distance = ((centre[0] - o0) * normal[0] + (centre[1] - o1) * normal[1] + (centre[2] - o2) * normal[2]) / facing
+        if not (distance > 0.0 and distance < np.inf):
+            continue
+        l0 = o0 + d0 * distance - centre[0]
+        l1 = o1 + d1 * distance - centre[1]
+        l2 = o2 + d2 * distance - centre[2]
+        a = (l0 * axis_u[0] + l1 * axis_u[1] + l2 * axis_u[2]) / uu
+        b = (l0 * axis_v[0] + l1 * axis_v[1] + l2 * axis_v[2]) / vv
+        if (a * a + b * b <= 1.0) if disk else (abs(a) <= 1.0 and abs(b) <= 1.0):
+            out[i] = distance
