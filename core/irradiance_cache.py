@@ -40,7 +40,7 @@ from .contact import FREE, FULL, points_in_contact
 from .irradiance_grid import IrradianceGrid
 from .irradiance_records import (
     IrradianceRecords, clamp_added_radii_to_neighbours, clamp_validity_radii, gradients_to_world,
-    guard_translational_gradients, record_irradiance, record_strata_directions, record_sums, record_validity_radii,
+    guard_translational_gradients, record_strata_directions, record_sums, record_validity_radii,
     strata_shape, strata_to_world,
 )
 from .irradiance_weights import behind_epsilons, record_weight_radii
@@ -188,8 +188,10 @@ class _StrataBatch:
     world, both dropped once shaded; hit_distances (b, M, N) float32 (inf: miss), dead
     (b, M, N) bool (below the geometric surface); distance_radii (b,) float32 the raw
     radii of the hit distances; after shading, placement_radiance (b, M, N, 3) float32
-    and, for irradiance, the rows (hit_rows) of the hit strata and their
+    and, for irradiance, the rows (hit_rows (h,) int32) of the hit strata and their
     core.gather.PreparedHits (prepared); hemisphere_radiance as with_hemisphere asks.
+    Once placed, hit_distances give way to gradient_distances (b, M, N) float32, all
+    that the records read of them afterwards.
     """
 
     records: slice
@@ -209,6 +211,7 @@ class _StrataBatch:
     prepared: object = None
     hemisphere_radiance: np.ndarray = None
     origins: np.ndarray = None
+    gradient_distances: np.ndarray = None
 
 
 def texel_footprints(surface):
@@ -522,6 +525,7 @@ class TexelIrradianceCache:
             batch.placement_radiance = values
             batch.hit_u = batch.hit_v = batch.directions = batch.origins = None  # shaded: not read again
             summaries.append((batch.start_offsets, batch.distance_radii, self._limited_radii(batch)))
+            batch.gradient_distances, batch.hit_distances = self._gradient_distances(batch), None
         return batches, summaries
 
     def place_here(self, chunks, shading: StrataShading, hit_light=None):
@@ -683,21 +687,29 @@ class TexelIrradianceCache:
                                  rotational, translational, self._weight_radii())
 
     def batch_records(self, batches, radii, level=None, hit_light=None, with_hemisphere: bool = False):
-        """records_at's (irradiance (b, 3), rotational and translational gradients (b, 3,
-        3)) float32 of each batch's records, radii: their final radii (b,) each; the
-        re-shading on the tracer's pool."""
-        def shaded(batch):
+        """records_at's values of the batches' records, in order, as one part: [(irradiance
+        (r, 3), rotational and translational gradients (r, 3, 3)) float32], or [] without
+        batches; radii: their final radii (b,) per batch.  Each batch is re-shaded and
+        summed on the tracer's pool."""
+        gradients = self.settings.gradients
+
+        def summed(batch):
             sky = batch.hemisphere_radiance if with_hemisphere else None
             if level:
-                return self._shaded(batch, hit_light, level, sky)
-            return batch.placement_radiance if sky is None else batch.placement_radiance + sky
+                radiance = self._shaded(batch, hit_light, level, sky)
+            else:
+                radiance = batch.placement_radiance if sky is None else batch.placement_radiance + sky
+            # Summed on the thread that shaded the strata, while they are in its cache; a
+            # pass over every batch afterwards read them back from memory.
+            return record_sums(radiance, batch.local_directions if gradients else None,
+                               batch.gradient_distances if gradients else None, parallel=False)
 
         with self.stopwatch.part("shade"):
-            radiance = self.pool.map_in_order(shaded, batches)
-        # On this thread: the records' kernels are Numba-parallel themselves and launch one
-        # at a time (core.parallel_kernels), so the pool would only queue them.
+            sums = self.pool.map_in_order(summed, batches)
+        if not batches:
+            return []
         with self.stopwatch.part("records"):
-            return [self._batch_records(b, r, radius) for b, r, radius in zip(batches, radiance, radii, strict=True)]
+            return [self._finished_records(batches, sums, radii)]
 
     def interpolate_irradiance(self, irradiance):
         """Texel irradiance from each record's own (r, 3) irradiance E (computed elsewhere,
@@ -751,33 +763,40 @@ class TexelIrradianceCache:
         _, centre, edges = self._plans
         return (lambda r: centre.interpolate(r, gradients), lambda r: edges.interpolate(r, gradients))
 
-    def _batch_records(self, batch, radiance, radii):
-        """(irradiance (b, 3), rotational and translational gradients (b, 3, 3)) float32 of
-        one batch's records from its strata's radiance (b, M, N, 3) and their final radii
-        (b,)."""
-        s = self.settings
-        if not s.gradients:
-            irradiance = record_irradiance(radiance)
+    def _gradient_distances(self, batch):
+        """(b, M, N) float32: the strata's hit distances as the translational gradient
+        takes them, inf for dead strata and raised to GRADIENT_DISTANCE_FLOOR · R_min."""
+        distances = np.where(batch.dead, np.inf, batch.hit_distances)
+        floor = (GRADIENT_DISTANCE_FLOOR * self.min_radii[batch.rows])[:, None, None]
+        return np.maximum(distances, floor).astype(np.float32)
+
+    def _finished_records(self, batches, sums, radii):
+        """(irradiance (r, 3), rotational and translational gradients (r, 3, 3)) float32 of
+        the batches' records, in order, from each batch's record_sums (local frames) and
+        final radii (b,): the gradients turned to the world, ∇t guarded and E moved to the
+        texel centre, for all batches at once (per batch, the array calls cost more than
+        their arithmetic)."""
+        irradiance, rotational, translational = (np.concatenate(column) for column in zip(*sums, strict=True))
+        if not self.settings.gradients:
             zeros = np.zeros((len(irradiance), 3, 3), np.float32)
             return irradiance, zeros, zeros
-        frames = batch.frames
-        min_radii = self.min_radii[batch.rows]
-        distances = np.where(batch.dead, np.inf, batch.hit_distances)
-        distances = np.maximum(distances, (GRADIENT_DISTANCE_FLOOR * min_radii)[:, None, None])
-        irradiance, rotational, translational = record_sums(radiance, batch.local_directions, distances)
+        frames = np.concatenate([batch.frames for batch in batches])
+        min_radii = self.min_radii[np.concatenate([batch.rows for batch in batches])]
+        radii = np.concatenate(radii)
         rotational, translational = gradients_to_world(rotational, frames), gradients_to_world(translational, frames)
         # Every record's first-order term is limited, not only those raised to R_min: a
         # record near a corner meets the adjacent wall at tiny distances, and 1/d gradients
         # there would throw texels at its rim far off (raw radius 0 marks every record as
-        # raised for the guard).
+        # raised for the guard, which reads no hit distances).
         translational = guard_translational_gradients(translational, irradiance, np.zeros_like(radii), radii,
-                                                      min_radii, distances)
+                                                      min_radii, None)
         # A record on a texel across an edge or contact outline gathered from its free
         # footprint points, so its strata's mean is the irradiance at their centroid, not
         # at the texel centre where the record stands: shift it back to the centre along
         # the gradient, or the footprint mean at interpolation would move it by the
         # gradient once more.
-        irradiance = (irradiance - np.einsum("ra,rac->rc", batch.start_offsets, translational))
+        start_offsets = np.concatenate([batch.start_offsets for batch in batches])
+        irradiance = (irradiance - np.einsum("ra,rac->rc", start_offsets, translational))
         return irradiance.astype(np.float32), rotational, translational
 
     def ao_radiance(self, distance: float, batch):

@@ -126,13 +126,15 @@ def translational_gradient_local(radiance, hit_distances):
     return record_sums(radiance, hit_distances=hit_distances)[2]
 
 
-def record_sums(radiance, local_directions=None, hit_distances=None):
+def record_sums(radiance, local_directions=None, hit_distances=None, parallel=True):
     """A record's sums over its strata in one pass: (E (r, C), ∇r E (r, 3, C), ∇t E (r, 3,
     C)) float32 as record_irradiance, rotational_gradient_local and
     translational_gradient_local define them, a gradient left 0 where its input
     (local_directions (r, M, N, 3), hit_distances (r, M, N)) is None.  Each bounce needs
     all three of every record, and one pass reads the strata's radiance once.
-    radiance: (r, M, N, C) float32, C ≤ 3."""
+    radiance: (r, M, N, C) float32, C ≤ 3.  parallel: spread the records over Numba's
+    threads (launches wait for each other: core.parallel_kernels); False runs on the
+    calling thread without the GIL, for a caller that is itself one of a pool's threads."""
     radiance = np.ascontiguousarray(radiance, np.float32)
     r, m, n, channels = radiance.shape
     if not 1 <= channels <= 3:
@@ -142,81 +144,112 @@ def record_sums(radiance, local_directions=None, hit_distances=None):
              else np.zeros((0, m, n, 3), np.float32))
     distances = (np.ascontiguousarray(hit_distances, np.float32) if translational
                  else np.zeros((0, m, n), np.float32))
-    j = np.arange(m, dtype=np.float64)
-    k = np.arange(n, dtype=np.float64)
-    # Ring boundary θ_j− (between rings j − 1 and j): 2π/N cos²θ_j− sin θ_j−.
-    ring = (2.0 * math.pi / n) * (1.0 - j / m) * np.sqrt(j / m)
-    # Sector boundaries across ring j: cos θ_j (cos θ_j− − cos θ_j+) / sin θ_j.
-    sector = (np.sqrt(1.0 - (j + 0.5) / m) * (np.sqrt(1.0 - j / m) - np.sqrt(np.maximum(0.0, 1.0 - (j + 1.0) / m)))
-              / np.sqrt((j + 0.5) / m))
-    centre = 2.0 * math.pi * (k + 0.5) / n
-    boundary = 2.0 * math.pi * k / n + 0.5 * math.pi
-    u = np.stack([np.cos(centre), np.sin(centre)], axis=-1)
-    v = np.stack([np.cos(boundary), np.sin(boundary)], axis=-1)
     irradiance = np.zeros((r, channels), np.float64)
     rotation = np.zeros((r, 3, channels), np.float64)
     translation = np.zeros((r, 3, channels), np.float64)
-    _strata_sums(radiance, local, distances, ring, sector, u, v, rotational, translational, irradiance, rotation,
-                 translation)
+    kernel = _strata_sums if parallel else _strata_sums_here
+    kernel(radiance, local, distances, *_boundary_weights(m, n), rotational, translational, irradiance, rotation,
+           translation)
     return irradiance.astype(np.float32), rotation.astype(np.float32), translation.astype(np.float32)
+
+
+_BOUNDARY_WEIGHTS = {}
+
+
+def _boundary_weights(m: int, n: int):
+    """The translational gradient's constants of an M × N strata grid (record_sums'
+    ring (M,), sector (M,), u (N, 2), v (N, 2) float64), made once per grid: the cache
+    asks for them per chunk and bounce."""
+    key = (int(m), int(n))
+    if key not in _BOUNDARY_WEIGHTS:
+        j = np.arange(m, dtype=np.float64)
+        k = np.arange(n, dtype=np.float64)
+        # Ring boundary θ_j− (between rings j − 1 and j): 2π/N cos²θ_j− sin θ_j−.
+        ring = (2.0 * math.pi / n) * (1.0 - j / m) * np.sqrt(j / m)
+        # Sector boundaries across ring j: cos θ_j (cos θ_j− − cos θ_j+) / sin θ_j.
+        sector = (np.sqrt(1.0 - (j + 0.5) / m)
+                  * (np.sqrt(1.0 - j / m) - np.sqrt(np.maximum(0.0, 1.0 - (j + 1.0) / m))) / np.sqrt((j + 0.5) / m))
+        centre = 2.0 * math.pi * (k + 0.5) / n
+        boundary = 2.0 * math.pi * k / n + 0.5 * math.pi
+        u = np.stack([np.cos(centre), np.sin(centre)], axis=-1)
+        v = np.stack([np.cos(boundary), np.sin(boundary)], axis=-1)
+        for array in (ring, sector, u, v):
+            array.flags.writeable = False
+        _BOUNDARY_WEIGHTS[key] = (ring, sector, u, v)
+    return _BOUNDARY_WEIGHTS[key]
 
 
 @one_at_a_time
 @njit(parallel=True, cache=True)
 def _strata_sums(radiance, local, distances, ring, sector, u, v, rotational, translational, irradiance, rotation,
                  translation):
-    """record_sums' pass, for C ≤ 3 channels.  Each record's sums are kept in scalars
+    for i in prange(radiance.shape[0]):
+        _record_strata_sums(i, radiance, local, distances, ring, sector, u, v, rotational, translational, irradiance,
+                            rotation, translation)
+
+
+@njit(nogil=True, cache=True)
+def _strata_sums_here(radiance, local, distances, ring, sector, u, v, rotational, translational, irradiance, rotation,
+                      translation):
+    for i in range(radiance.shape[0]):
+        _record_strata_sums(i, radiance, local, distances, ring, sector, u, v, rotational, translational, irradiance,
+                            rotation, translation)
+
+
+@njit(nogil=True, cache=True, inline="always")
+def _record_strata_sums(i, radiance, local, distances, ring, sector, u, v, rotational, translational, irradiance,
+                        rotation, translation):
+    """record_sums' pass over record i, for C ≤ 3 channels.  Its sums are kept in scalars
     until its last stratum: summed into the output arrays, every term would wait on the
     store of the one before (Numba cannot tell that they do not alias the input)."""
-    r, m, n, channels = radiance.shape
+    m, n, channels = radiance.shape[1], radiance.shape[2], radiance.shape[3]
     scale = math.pi / (m * n)
-    for i in prange(r):
-        e0 = e1 = e2 = 0.0
-        rx0 = rx1 = rx2 = ry0 = ry1 = ry2 = 0.0
-        tx0 = tx1 = tx2 = ty0 = ty1 = ty2 = 0.0
-        for j in range(m):
-            for k in range(n):
-                l0 = np.float64(radiance[i, j, k, 0])
-                l1 = np.float64(radiance[i, j, k, 1]) if channels > 1 else 0.0
-                l2 = np.float64(radiance[i, j, k, 2]) if channels > 2 else 0.0
-                e0, e1, e2 = e0 + l0, e1 + l1, e2 + l2
-                if rotational:
-                    # cos θ > 0 for every stratum except at ξ1 → 1 in the last ring; the
-                    # floor only stops a division by zero there.
-                    inv_cos = 1.0 / max(float(local[i, j, k, 2]), 1e-9)
-                    ax = -local[i, j, k, 1] * inv_cos
-                    ay = local[i, j, k, 0] * inv_cos
-                    rx0, rx1, rx2 = rx0 + ax * l0, rx1 + ax * l1, rx2 + ax * l2
-                    ry0, ry1, ry2 = ry0 + ay * l0, ry1 + ay * l1, ry2 + ay * l2
-                if not translational:
-                    continue
-                if j >= 1:
-                    closest = min(distances[i, j, k], distances[i, j - 1, k])
-                    if closest < np.inf:
-                        w = ring[j] / max(float(closest), 1e-30)
-                        s0 = w * (l0 - radiance[i, j - 1, k, 0])
-                        s1 = w * (l1 - radiance[i, j - 1, k, 1]) if channels > 1 else 0.0
-                        s2 = w * (l2 - radiance[i, j - 1, k, 2]) if channels > 2 else 0.0
-                        tx0, tx1, tx2 = tx0 + u[k, 0] * s0, tx1 + u[k, 0] * s1, tx2 + u[k, 0] * s2
-                        ty0, ty1, ty2 = ty0 + u[k, 1] * s0, ty1 + u[k, 1] * s1, ty2 + u[k, 1] * s2
-                if n > 1:
-                    previous = k - 1 if k > 0 else n - 1
-                    closest = min(distances[i, j, k], distances[i, j, previous])
-                    if closest < np.inf:
-                        w = sector[j] / max(float(closest), 1e-30)
-                        s0 = w * (l0 - radiance[i, j, previous, 0])
-                        s1 = w * (l1 - radiance[i, j, previous, 1]) if channels > 1 else 0.0
-                        s2 = w * (l2 - radiance[i, j, previous, 2]) if channels > 2 else 0.0
-                        tx0, tx1, tx2 = tx0 + v[k, 0] * s0, tx1 + v[k, 0] * s1, tx2 + v[k, 0] * s2
-                        ty0, ty1, ty2 = ty0 + v[k, 1] * s0, ty1 + v[k, 1] * s1, ty2 + v[k, 1] * s2
-        sums = ((e0, rx0, ry0, tx0, ty0), (e1, rx1, ry1, tx1, ty1), (e2, rx2, ry2, tx2, ty2))
-        for c in range(channels):
-            e, rx, ry, tx, ty = sums[c]
-            irradiance[i, c] = e * scale
-            rotation[i, 0, c] = rx * scale
-            rotation[i, 1, c] = ry * scale
-            translation[i, 0, c] = tx
-            translation[i, 1, c] = ty
+    e0 = e1 = e2 = 0.0
+    rx0 = rx1 = rx2 = ry0 = ry1 = ry2 = 0.0
+    tx0 = tx1 = tx2 = ty0 = ty1 = ty2 = 0.0
+    for j in range(m):
+        for k in range(n):
+            l0 = np.float64(radiance[i, j, k, 0])
+            l1 = np.float64(radiance[i, j, k, 1]) if channels > 1 else 0.0
+            l2 = np.float64(radiance[i, j, k, 2]) if channels > 2 else 0.0
+            e0, e1, e2 = e0 + l0, e1 + l1, e2 + l2
+            if rotational:
+                # cos θ > 0 for every stratum except at ξ1 → 1 in the last ring; the
+                # floor only stops a division by zero there.
+                inv_cos = 1.0 / max(float(local[i, j, k, 2]), 1e-9)
+                ax = -local[i, j, k, 1] * inv_cos
+                ay = local[i, j, k, 0] * inv_cos
+                rx0, rx1, rx2 = rx0 + ax * l0, rx1 + ax * l1, rx2 + ax * l2
+                ry0, ry1, ry2 = ry0 + ay * l0, ry1 + ay * l1, ry2 + ay * l2
+            if not translational:
+                continue
+            if j >= 1:
+                closest = min(distances[i, j, k], distances[i, j - 1, k])
+                if closest < np.inf:
+                    w = ring[j] / max(float(closest), 1e-30)
+                    s0 = w * (l0 - radiance[i, j - 1, k, 0])
+                    s1 = w * (l1 - radiance[i, j - 1, k, 1]) if channels > 1 else 0.0
+                    s2 = w * (l2 - radiance[i, j - 1, k, 2]) if channels > 2 else 0.0
+                    tx0, tx1, tx2 = tx0 + u[k, 0] * s0, tx1 + u[k, 0] * s1, tx2 + u[k, 0] * s2
+                    ty0, ty1, ty2 = ty0 + u[k, 1] * s0, ty1 + u[k, 1] * s1, ty2 + u[k, 1] * s2
+            if n > 1:
+                previous = k - 1 if k > 0 else n - 1
+                closest = min(distances[i, j, k], distances[i, j, previous])
+                if closest < np.inf:
+                    w = sector[j] / max(float(closest), 1e-30)
+                    s0 = w * (l0 - radiance[i, j, previous, 0])
+                    s1 = w * (l1 - radiance[i, j, previous, 1]) if channels > 1 else 0.0
+                    s2 = w * (l2 - radiance[i, j, previous, 2]) if channels > 2 else 0.0
+                    tx0, tx1, tx2 = tx0 + v[k, 0] * s0, tx1 + v[k, 0] * s1, tx2 + v[k, 0] * s2
+                    ty0, ty1, ty2 = ty0 + v[k, 1] * s0, ty1 + v[k, 1] * s1, ty2 + v[k, 1] * s2
+    sums = ((e0, rx0, ry0, tx0, ty0), (e1, rx1, ry1, tx1, ty1), (e2, rx2, ry2, tx2, ty2))
+    for c in range(channels):
+        e, rx, ry, tx, ty = sums[c]
+        irradiance[i, c] = e * scale
+        rotation[i, 0, c] = rx * scale
+        rotation[i, 1, c] = ry * scale
+        translation[i, 0, c] = tx
+        translation[i, 1, c] = ty
 
 
 def gradients_to_world(local_gradients, frames):

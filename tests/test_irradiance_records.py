@@ -376,9 +376,11 @@ def test_compiled_gradients_equal_the_numpy_transcription():
         together = record_sums(part, local, distances)
         alone = (record_irradiance(part), rotational_gradient_local(local, part),
                  translational_gradient_local(part, distances))
-        for got, expected in zip(together, alone, strict=True):
+        here = record_sums(part, local, distances, parallel=False)  # on a pool's thread
+        for got, on_this_thread, expected in zip(together, here, alone, strict=True):
             assert got.shape == expected.shape and got.shape[-1] == channels
             np.testing.assert_array_equal(got, expected)
+            np.testing.assert_array_equal(on_this_thread, expected)
         assert np.allclose(together[2], numpy_translational_gradient(radiance, distances)[..., :channels], rtol=1e-5,
                            atol=1e-5 * np.abs(together[2]).max())
     with pytest.raises(ValueError, match="1 to 3 channels"):
