@@ -507,25 +507,23 @@ class TexelIrradianceCache:
         with self.stopwatch.part("shade"):
             with_sky = shading.with_hemisphere and not hit_light.hemisphere.is_empty
 
-            def prepare(number):
+            def shaded(number):
+                # A batch whole on one of the pool's threads: its strata stay in that
+                # core's cache from the hits' preparation to the radius limit.
                 batch = batches[number]
                 if with_sky:
                     batch.hemisphere_radiance = self._hemisphere_radiance(hit_light.hemisphere, batch)
                 if shading.gathered:
                     self._prepare_chunk(batch, chunks[number], hit_light, shading.depth)
+                    batch.placement_radiance = self._shaded(batch, hit_light, 0)
+                else:
+                    batch.placement_radiance = self.ao_radiance(shading.ao_distance, batch)
+                summary = (batch.start_offsets, batch.distance_radii, self._limited_radii(batch))
+                batch.hit_u = batch.hit_v = batch.directions = batch.origins = None  # shaded: not read again
+                batch.gradient_distances, batch.hit_distances = self._gradient_distances(batch), None
+                return summary
 
-            if with_sky or shading.gathered:
-                self.pool.map_in_order(prepare, range(len(batches)))
-            if shading.gathered:
-                radiance = self.pool.map_in_order(lambda batch: self._shaded(batch, hit_light, 0), batches)
-            else:
-                radiance = [self.ao_radiance(shading.ao_distance, batch) for batch in batches]
-        summaries = []
-        for batch, values in zip(batches, radiance):
-            batch.placement_radiance = values
-            batch.hit_u = batch.hit_v = batch.directions = batch.origins = None  # shaded: not read again
-            summaries.append((batch.start_offsets, batch.distance_radii, self._limited_radii(batch)))
-            batch.gradient_distances, batch.hit_distances = self._gradient_distances(batch), None
+            summaries = self.pool.map_in_order(shaded, range(len(batches)))
         return batches, summaries
 
     def place_here(self, chunks, shading: StrataShading, hit_light=None):
@@ -585,7 +583,7 @@ class TexelIrradianceCache:
         # across the floor, the wall beside a corner) records shrink until the first-order
         # term could at most double or cancel their value.
         counted = np.where(batch.dead, np.inf, batch.hit_distances)
-        irradiance, _, gradient = record_sums(batch.placement_radiance, hit_distances=counted)
+        irradiance, _, gradient = record_sums(batch.placement_radiance, hit_distances=counted, parallel=False)
         irradiance, gradient = irradiance.astype(np.float64).mean(axis=1), gradient.astype(np.float64).mean(axis=2)
         magnitude = np.linalg.norm(gradient, axis=1)
         with np.errstate(divide="ignore", invalid="ignore"):

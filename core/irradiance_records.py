@@ -255,7 +255,21 @@ def _record_strata_sums(i, radiance, local, distances, ring, sector, u, v, rotat
 def gradients_to_world(local_gradients, frames):
     """local_gradients: (r, 3, C) (local axis, channel); frames: (r, 3, 3) rows tangent,
     bitangent, normal.  Returns (r, 3, C) float32 (world axis, channel)."""
-    return np.einsum("rlc,rla->rac", local_gradients, frames).astype(np.float32)
+    local_gradients = np.ascontiguousarray(local_gradients)
+    out = np.empty(local_gradients.shape, np.float32)
+    _gradients_to_world(local_gradients, np.ascontiguousarray(frames), out)
+    return out
+
+
+@njit(nogil=True, cache=True)
+def _gradients_to_world(local, frames, out):
+    # Σ_l g[l, c] · frame[l, a] written out: einsum takes a generic loop over these
+    # 3-long axes, slower than the records' sums themselves.
+    for i in range(local.shape[0]):
+        for a in range(3):
+            for c in range(local.shape[2]):
+                out[i, a, c] = (local[i, 0, c] * frames[i, 0, a] + local[i, 1, c] * frames[i, 1, a]
+                                + local[i, 2, c] * frames[i, 2, a])
 
 
 def record_validity_radii(local_directions, hit_distances, method="harmonic"):
