@@ -86,6 +86,19 @@ def _counting_sort(keys, owners, cells):
 
 @one_at_a_time
 @njit(parallel=True, cache=True)
+def _gather_entries(cell_records, positions, normals, radii, entry_positions, entry_normals, entry_radii):
+    """The records' positions, normals and radii per stored entry: NumPy's row gathers
+    took half of every rebuild, which the wavefront makes after each iteration."""
+    for e in prange(cell_records.shape[0]):
+        i = cell_records[e]
+        for k in range(3):
+            entry_positions[e, k] = positions[i, k]
+            entry_normals[e, k] = normals[i, k]
+        entry_radii[e] = radii[i]
+
+
+@one_at_a_time
+@njit(parallel=True, cache=True)
 def _query(dense, cell_keys, starts, cell_records, entry_positions, entry_normals, entry_radii, origin, cell, dims,
            points, query_normals, epsilons, kappa, use_gradients, positions, normals, irradiance, rotational, translational, weight_radii,
            out_irradiance, out_weight_sums, out_counts):
@@ -252,9 +265,11 @@ class IrradianceGrid:
         # What the weight reads, copied per entry: a cell's candidates are then contiguous
         # in memory (records themselves lie in insertion order, scattered over the scene);
         # only the few of S(p) are read from the record arrays.
-        self.entry_positions = r.positions[self.cell_records]
-        self.entry_normals = r.normals[self.cell_records]
-        self.entry_radii = r.weight_radii[self.cell_records]
+        self.entry_positions = np.empty((len(self.cell_records), 3), np.float32)
+        self.entry_normals = np.empty((len(self.cell_records), 3), np.float32)
+        self.entry_radii = np.empty(len(self.cell_records), np.float32)
+        _gather_entries(self.cell_records, r.positions, r.normals, r.weight_radii, self.entry_positions,
+                        self.entry_normals, self.entry_radii)
         self.origin, self.cell_size, self.dims = lo, cell, dims
         self.build_seconds = time.perf_counter() - start
 
