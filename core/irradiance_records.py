@@ -343,17 +343,30 @@ def guard_translational_gradients(translational, irradiance, raw_radii, radii, m
     r = g.shape[0]
     min_radius = np.broadcast_to(np.asarray(min_radius, np.float64), (r,))
     if guard == "radiance":
-        magnitude = np.linalg.norm(g, axis=1)  # (r, C)
-        limit = np.maximum(irradiance.astype(np.float64), 0.0)
-        swing = magnitude * np.asarray(radii, np.float64)[:, None]
-        with np.errstate(divide="ignore", invalid="ignore"):
-            scale = np.where(swing > limit, limit / swing, 1.0)
         raised = np.asarray(raw_radii) < min_radius
-        g = g * np.where(raised[:, None], scale, 1.0)[:, None, :]
+        _radiance_guard(g, np.ascontiguousarray(irradiance, np.float64).reshape(r, -1),
+                        np.ascontiguousarray(np.broadcast_to(np.asarray(radii, np.float64), (r,))), raised)
     elif guard == "mitsuba":
         d_min = hit_distances.reshape(r, -1).min(axis=1).astype(np.float64)
         g = g * np.minimum(1.0, d_min / min_radius)[:, None, None]
     return g.astype(np.float32)
+
+
+@njit(nogil=True, cache=True)
+def _radiance_guard(g, irradiance, radii, raised):
+    """The "radiance" guard in place on g (r, 3, C) float64: per record and channel,
+    |∇t| · R ≤ max(E, 0) where `raised`.  Once per bounce for every record: in NumPy
+    its (r, 3, C) temporaries cost more than its arithmetic."""
+    for i in range(g.shape[0]):
+        if not raised[i]:
+            continue
+        for c in range(g.shape[2]):
+            swing = math.sqrt(g[i, 0, c] * g[i, 0, c] + g[i, 1, c] * g[i, 1, c] + g[i, 2, c] * g[i, 2, c]) * radii[i]
+            limit = max(irradiance[i, c], 0.0)
+            if swing > limit:
+                scale = limit / swing
+                for a in range(3):
+                    g[i, a, c] *= scale
 
 
 @one_at_a_time
