@@ -29,6 +29,7 @@ radii's clamping stay here: they are cheap.
 """
 
 import math
+import time
 from dataclasses import dataclass
 
 import numpy as np
@@ -497,42 +498,32 @@ class TexelIrradianceCache:
         the work): ([_StrataBatch], [(start_offsets (b, 3) float32, distance radii (b,)
         float32, raw radii (b,) float32: the distance radii limited by the gradient of the
         radiance)]) per chunk.  hit_light: as placement_rounds' (None for AO)."""
-        with self.stopwatch.part("trace"):
-            if len(chunks) > 1:
-                # Chunk by chunk on the pool, each traced on its thread: their setup in NumPy
-                # then runs beside the other chunks' rays instead of between them.
-                batches = self.pool.map_in_order(lambda chunk: self._traced_chunk(chunk, parallel=False), chunks)
-            else:
-                batches = [self._traced_chunk(chunk) for chunk in chunks]
-        with self.stopwatch.part("shade"):
-            with_sky = shading.with_hemisphere and not hit_light.hemisphere.is_empty
-
-            def shaded(number):
-                # A batch whole on one of the pool's threads: its strata stay in that
-                # core's cache from the hits' preparation to the radius limit.
-                batch = batches[number]
-                if with_sky:
-                    batch.hemisphere_radiance = self._hemisphere_radiance(hit_light.hemisphere, batch)
-                if shading.gathered:
-                    self._prepare_chunk(batch, chunks[number], hit_light, shading.depth)
-                    batch.placement_radiance = self._shaded(batch, hit_light, 0)
-                else:
-                    batch.placement_radiance = self.ao_radiance(shading.ao_distance, batch)
-                summary = (batch.start_offsets, batch.distance_radii, self._limited_radii(batch))
-                batch.hit_u = batch.hit_v = batch.directions = batch.origins = None  # shaded: not read again
-                batch.gradient_distances, batch.hit_distances = self._gradient_distances(batch), None
-                return summary
-
-            summaries = self.pool.map_in_order(shaded, range(len(batches)))
-        return batches, summaries
+        placed = place_chunks_here([(self, chunks, shading)], hit_light)[0]
+        return [batch for batch, _ in placed], [summary for _, summary in placed]
 
     def place_here(self, chunks, shading: StrataShading, hit_light=None):
         """placed_chunks on this machine, its batches kept for records_at when
         shading.keep; returns the chunks' summaries (what placement_rounds is sent)."""
-        batches, summaries = self.placed_chunks(chunks, shading, hit_light)
-        if shading.keep:
-            self.batches.extend(batches)
-        return summaries
+        return place_here_together([(self, chunks, shading)], hit_light)[0]
+
+    def _placed_chunk(self, chunk, shading: StrataShading, hit_light, parallel=False):
+        """One chunk traced and shaded (placed_chunks' work for it): (_StrataBatch,
+        summary, {"trace": s, "shade": s} seconds on this thread).  A chunk whole on one
+        thread: its strata stay in that core's cache from the rays to the radius limit."""
+        start = time.perf_counter()
+        batch = self._traced_chunk(chunk, parallel=parallel)
+        traced = time.perf_counter()
+        if shading.with_hemisphere and not hit_light.hemisphere.is_empty:
+            batch.hemisphere_radiance = self._hemisphere_radiance(hit_light.hemisphere, batch)
+        if shading.gathered:
+            self._prepare_chunk(batch, chunk, hit_light, shading.depth)
+            batch.placement_radiance = self._shaded(batch, hit_light, 0)
+        else:
+            batch.placement_radiance = self.ao_radiance(shading.ao_distance, batch)
+        summary = (batch.start_offsets, batch.distance_radii, self._limited_radii(batch))
+        batch.hit_u = batch.hit_v = batch.directions = batch.origins = None  # shaded: not read again
+        batch.gradient_distances, batch.hit_distances = self._gradient_distances(batch), None
+        return batch, summary, {"trace": traced - start, "shade": time.perf_counter() - traced}
 
     def _traced_chunk(self, chunk, parallel=True):
         """A RecordChunk's _StrataBatch: its strata drawn and traced (on the tracer's pool),
@@ -817,6 +808,50 @@ class TexelIrradianceCache:
                                                 batch.hit_v.reshape(-1))
         radiance[batch.dead.reshape(-1)] = 0.0
         return radiance.reshape(*shape, 3).astype(np.float32)
+
+
+def place_chunks_here(requests, hit_light=None):
+    """Placement iterations of several caches on this machine at once: requests [(cache,
+    chunks, shading)] → per request [(_StrataBatch, summary)] per chunk (placed_chunks').
+
+    Every chunk of every request is one task on the (shared) tracer's pool, so that the
+    small iterations of two objects fill both cores instead of following each other; a
+    lone chunk traces on the whole pool instead.  Each cache's `trace` and `shade`
+    seconds get the pool's wall time in proportion to the thread seconds its chunks
+    spent in each."""
+    tasks = [(cache, chunk, shading) for cache, chunks, shading in requests for chunk in chunks]
+    if not tasks:
+        return [[] for _ in requests]
+    start = time.perf_counter()
+    if len(tasks) == 1:
+        cache, chunk, shading = tasks[0]
+        results = [cache._placed_chunk(chunk, shading, hit_light, parallel=True)]
+    else:
+        results = requests[0][0].pool.map_in_order(
+            lambda task: task[0]._placed_chunk(task[1], task[2], hit_light), tasks)
+    wall = time.perf_counter() - start
+    spent = sum(sum(seconds.values()) for _, _, seconds in results)
+    placed, at = [], 0
+    for cache, chunks, _ in requests:
+        mine = results[at:at + len(chunks)]
+        at += len(chunks)
+        for _, _, seconds in mine:
+            for part, thread_seconds in seconds.items():
+                cache.stopwatch.seconds[part] = (cache.stopwatch.seconds.get(part, 0.0)
+                                                 + wall * thread_seconds / max(spent, 1e-30))
+        placed.append([(batch, summary) for batch, summary, _ in mine])
+    return placed
+
+
+def place_here_together(requests, hit_light=None):
+    """place_here for every (cache, chunks, shading) request at once (place_chunks_here):
+    each request's chunk summaries."""
+    summaries = []
+    for (cache, _, shading), placed in zip(requests, place_chunks_here(requests, hit_light), strict=True):
+        if shading.keep:
+            cache.batches.extend(batch for batch, _ in placed)
+        summaries.append([summary for _, summary in placed])
+    return summaries
 
 
 def place_together(caches, place_round, **placement):

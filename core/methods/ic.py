@@ -122,7 +122,7 @@ class IrradianceCacheMethod(Estimator):
         _gathered).  keep: the strata are evaluated again (not when PBGI gathers the
         records).  Placement counts for one pass over the texels in the progress."""
         from ..images import safe_file_stem, write_image
-        from ..irradiance_cache import place_together, record_debug_image
+        from ..irradiance_cache import place_here_together, place_together, record_debug_image
 
         s = job.settings
         placed = []
@@ -141,7 +141,7 @@ class IrradianceCacheMethod(Estimator):
                 return _timed_round(requests, "trace", place_round)
         else:
             def place(requests):
-                return [cache.place_here(chunks, shading, hit_light) for cache, chunks, shading in requests]
+                return place_here_together(requests, hit_light)
 
         steps = place_together(placed, place, hit_light=hit_light, depth=max(0, int(s.bounces) - 1),
                                ao_distance=s.ao_distance, with_hemisphere=with_hemisphere, keep=keep)
