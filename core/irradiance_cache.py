@@ -498,13 +498,22 @@ class TexelIrradianceCache:
         the work): ([_StrataBatch], [(start_offsets (b, 3) float32, distance radii (b,)
         float32, raw radii (b,) float32: the distance radii limited by the gradient of the
         radiance)]) per chunk.  hit_light: as placement_rounds' (None for AO)."""
-        placed = place_chunks_here([(self, chunks, shading)], hit_light)[0]
-        return [batch for batch, _ in placed], [summary for _, summary in placed]
+        start = time.perf_counter()
+        if len(chunks) == 1:
+            results = [self._placed_chunk(chunks[0], shading, hit_light, parallel=True)]
+        else:
+            results = self.pool.map_in_order(lambda chunk: self._placed_chunk(chunk, shading, hit_light), chunks)
+        spent = sum(sum(seconds.values()) for _, _, seconds in results)
+        self._count_placement(results, (time.perf_counter() - start) / max(spent, 1e-30))
+        return [batch for batch, _, _ in results], [summary for _, summary, _ in results]
 
-    def place_here(self, chunks, shading: StrataShading, hit_light=None):
-        """placed_chunks on this machine, its batches kept for records_at when
-        shading.keep; returns the chunks' summaries (what placement_rounds is sent)."""
-        return place_here_together([(self, chunks, shading)], hit_light)[0]
+    def _count_placement(self, results, wall_per_thread_second: float):
+        """Add _placed_chunk results' trace and shade thread seconds to the stopwatch as
+        wall seconds (× wall_per_thread_second)."""
+        for _, _, seconds in results:
+            for part, thread_seconds in seconds.items():
+                self.stopwatch.seconds[part] = (self.stopwatch.seconds.get(part, 0.0)
+                                                + thread_seconds * wall_per_thread_second)
 
     def _placed_chunk(self, chunk, shading: StrataShading, hit_light, parallel=False):
         """One chunk traced and shaded (placed_chunks' work for it): (_StrataBatch,
@@ -810,50 +819,6 @@ class TexelIrradianceCache:
         return radiance.reshape(*shape, 3).astype(np.float32)
 
 
-def place_chunks_here(requests, hit_light=None):
-    """Placement iterations of several caches on this machine at once: requests [(cache,
-    chunks, shading)] → per request [(_StrataBatch, summary)] per chunk (placed_chunks').
-
-    Every chunk of every request is one task on the (shared) tracer's pool, so that the
-    small iterations of two objects fill both cores instead of following each other; a
-    lone chunk traces on the whole pool instead.  Each cache's `trace` and `shade`
-    seconds get the pool's wall time in proportion to the thread seconds its chunks
-    spent in each."""
-    tasks = [(cache, chunk, shading) for cache, chunks, shading in requests for chunk in chunks]
-    if not tasks:
-        return [[] for _ in requests]
-    start = time.perf_counter()
-    if len(tasks) == 1:
-        cache, chunk, shading = tasks[0]
-        results = [cache._placed_chunk(chunk, shading, hit_light, parallel=True)]
-    else:
-        results = requests[0][0].pool.map_in_order(
-            lambda task: task[0]._placed_chunk(task[1], task[2], hit_light), tasks)
-    wall = time.perf_counter() - start
-    spent = sum(sum(seconds.values()) for _, _, seconds in results)
-    placed, at = [], 0
-    for cache, chunks, _ in requests:
-        mine = results[at:at + len(chunks)]
-        at += len(chunks)
-        for _, _, seconds in mine:
-            for part, thread_seconds in seconds.items():
-                cache.stopwatch.seconds[part] = (cache.stopwatch.seconds.get(part, 0.0)
-                                                 + wall * thread_seconds / max(spent, 1e-30))
-        placed.append([(batch, summary) for batch, summary, _ in mine])
-    return placed
-
-
-def place_here_together(requests, hit_light=None):
-    """place_here for every (cache, chunks, shading) request at once (place_chunks_here):
-    each request's chunk summaries."""
-    summaries = []
-    for (cache, _, shading), placed in zip(requests, place_chunks_here(requests, hit_light), strict=True):
-        if shading.keep:
-            cache.batches.extend(batch for batch, _ in placed)
-        summaries.append([summary for _, summary in placed])
-    return summaries
-
-
 def place_together(caches, place_round, **placement):
     """Place the records of several caches together, iteration by iteration: each
     cache's next iteration depends only on its own records, so every round sends one
@@ -884,6 +849,58 @@ def place_together(caches, place_round, **placement):
         for (index, _, _), summaries in zip(requests, results, strict=True):
             sent[index] = summaries
         yield float((covered * texels).sum() / max(texels.sum(), 1.0))
+
+
+def place_overlapped(caches, **placement):
+    """Place the records of several caches on this machine, each cache's next iteration
+    worked out (its records added, its coverage found and its next records chosen, on
+    this thread) while the pool still places the other caches' chunks, instead of all
+    caches waiting for the slowest at every round as place_together's rounds do.  Every
+    chunk is one pool task (TexelIrradianceCache._placed_chunk); each cache sees only its
+    own summaries, so the records are those place_together gives.  placement:
+    placement_rounds' arguments (hit_light among them).  Yields the fraction of the
+    caches' texels covered after each cache's iteration."""
+    hit_light = placement.get("hit_light")
+    rounds = [cache.placement_rounds(**placement) for cache in caches]
+    texels = np.array([len(cache.surface.positions) for cache in caches], np.float64)
+    covered = np.zeros(len(caches))
+    pending = {}
+
+    def start(index, summaries):
+        try:
+            chunks, shading, fraction = rounds[index].send(summaries)
+        except StopIteration:
+            covered[index] = 1.0
+            return
+        covered[index] = fraction
+        cache = caches[index]
+        pending[index] = (shading, [cache.pool.submit(cache._placed_chunk, chunk, shading, hit_light)
+                                    for chunk in chunks])
+
+    try:
+        for index in range(len(caches)):
+            start(index, None)
+        while pending:
+            for index in list(pending):
+                shading, futures = pending.pop(index)
+                cache = caches[index]
+                placed = [future.result() for future in futures]
+                # Thread seconds over the pool's threads: the wall time they take while
+                # the pool is busy.
+                cache._count_placement(placed, 1.0 / cache.pool.threads)
+                if shading.keep:
+                    cache.batches.extend(batch for batch, _, _ in placed)
+                start(index, [summary for _, summary, _ in placed])
+                yield float((covered * texels).sum() / max(texels.sum(), 1.0))
+    finally:
+        # Cancelled (or failed) mid-way: no chunk may still run on the pool afterwards.
+        for _, futures in pending.values():
+            for future in futures:
+                future.cancel()
+        for _, futures in pending.values():
+            for future in futures:
+                if not future.cancelled():
+                    future.exception()
 
 
 def record_debug_image(cache: TexelIrradianceCache):

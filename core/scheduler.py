@@ -11,7 +11,7 @@ tracer's own ray batches).
 
 import os
 from collections import deque
-from concurrent.futures import ThreadPoolExecutor
+from concurrent.futures import Future, ThreadPoolExecutor
 from dataclasses import dataclass
 from typing import Callable
 
@@ -39,6 +39,18 @@ class WorkPool:
 
     def __exit__(self, *exc):
         self.close()
+
+    def submit(self, func, *args) -> Future:
+        """func(*args) on the pool, as a Future (without a pool: run here, the Future
+        already done).  Only from outside the pool's threads, as map_in_order."""
+        if self._pool is not None:
+            return self._pool.submit(func, *args)
+        future = Future()
+        try:
+            future.set_result(func(*args))
+        except BaseException as error:  # noqa: BLE001 (re-raised by future.result())
+            future.set_exception(error)
+        return future
 
     def map_in_order(self, func, items):
         """func over items on the pool; returns the results in item order.  Only for calls

@@ -122,7 +122,7 @@ class IrradianceCacheMethod(Estimator):
         _gathered).  keep: the strata are evaluated again (not when PBGI gathers the
         records).  Placement counts for one pass over the texels in the progress."""
         from ..images import safe_file_stem, write_image
-        from ..irradiance_cache import place_here_together, place_together, record_debug_image
+        from ..irradiance_cache import place_overlapped, place_together, record_debug_image
 
         s = job.settings
         placed = []
@@ -134,17 +134,17 @@ class IrradianceCacheMethod(Estimator):
                 cache.remote = job.cluster.cache_strata(job, order)
             caches.append((target.lightmap.name, cache))
             placed.append(cache)
+        placement = dict(hit_light=hit_light, depth=max(0, int(s.bounces) - 1), ao_distance=s.ao_distance,
+                         with_hemisphere=with_hemisphere, keep=keep)
         if job.cluster is not None:
             from ..cluster import place_round
 
             def place(requests):
                 return _timed_round(requests, "trace", place_round)
-        else:
-            def place(requests):
-                return place_here_together(requests, hit_light)
 
-        steps = place_together(placed, place, hit_light=hit_light, depth=max(0, int(s.bounces) - 1),
-                               ao_distance=s.ao_distance, with_hemisphere=with_hemisphere, keep=keep)
+            steps = place_together(placed, place, **placement)
+        else:
+            steps = place_overlapped(placed, **placement)
         yield from job.follow(steps, f"placing records on {job.targets_label}", job.texel_count)
         if s.debug_records:
             with job.timer.part("write"):
