@@ -68,16 +68,22 @@ class EstimateJob:
 
     def follow(self, steps, message: str, work: float):
         """Run a generator of fractions under the 'trace' timer, as (fraction of the bake,
-        message) steps; it counts for `work` texel-passes.  Returns the generator's value."""
+        message) steps; it counts for `work` texel-passes.  Returns the generator's value.
+        A stop request ends it between steps (BakeCancelled), the generator closed first
+        so that it can wait for work of its own still running."""
         start = self.done_work
-        while True:
-            with self.timer.part("trace"):
-                try:
-                    fraction = next(steps)
-                except StopIteration as finished:
-                    self.done_work = start + work
-                    return finished.value
-            yield ((start + fraction * work) / self.total_work, message)
+        try:
+            while True:
+                with self.timer.part("trace"):
+                    try:
+                        fraction = next(steps)
+                    except StopIteration as finished:
+                        self.done_work = start + work
+                        return finished.value
+                yield ((start + fraction * work) / self.total_work, message)
+                self.check_stop()
+        finally:
+            steps.close()
 
     def run_passes(self, specs, message: str, work: float = None):
         """Run the passes of core.passes.PassSpecs (e.g. one per target) as one stream of

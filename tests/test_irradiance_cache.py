@@ -330,3 +330,43 @@ print("layer", numba.threading_layer(), "records", result.statistics["ic"]["reco
     done = subprocess.run([sys.executable, "-c", script], capture_output=True, text=True, timeout=300, env=env)
     assert done.returncode == 0, (done.returncode, done.stderr[-2000:])
     assert "layer workqueue" in done.stdout and "records" in done.stdout
+
+
+def test_cancel_during_placement_leaves_no_chunk_running(monkeypatch):
+    # A stop request during placement ends the bake at the next placement step (placement
+    # did not look before it ended), and not while any chunk it sent to the pool still
+    # runs: it keeps one object's chunks there while it works out the other's next
+    # iteration.
+    import threading
+    import time
+
+    from gibake.core.bake import BakeResult, bake_steps
+    from gibake.core.errors import BakeCancelled
+    from gibake.core.irradiance_cache import TexelIrradianceCache
+
+    running, started, lock = [0], [0], threading.Lock()
+    placed_chunk = TexelIrradianceCache._placed_chunk
+
+    def slow_chunk(self, *args, **kwargs):
+        with lock:
+            running[0] += 1
+            started[0] += 1
+        try:
+            time.sleep(0.2)
+            return placed_chunk(self, *args, **kwargs)
+        finally:
+            with lock:
+                running[0] -= 1
+
+    monkeypatch.setattr(TexelIrradianceCache, "_placed_chunk", slow_chunk)
+    geometry, lights = box_on_floor()
+    settings = BakeSettings(lighting="indirect", method="ic", resolution=48, margin=0, record_rays=64, bounces=2,
+                            threads=2)
+    seen = []
+    result = BakeResult()
+    with pytest.raises(BakeCancelled):
+        for _, message in bake_steps(geometry, [0, 1], settings, result,
+                                     lambda: sum("placing" in m for m in seen) >= 2, scene_lights=lights):
+            seen.append(message)
+    assert started[0] >= 2 and running[0] == 0
+    assert not result.lightmaps
