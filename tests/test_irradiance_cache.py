@@ -370,3 +370,17 @@ def test_cancel_during_placement_leaves_no_chunk_running(monkeypatch):
             seen.append(message)
     assert started[0] >= 2 and running[0] == 0
     assert not result.lightmaps
+
+
+@pytest.mark.parametrize("lighting", ["ao", "indirect", "full"])
+def test_progress_rises_to_one_and_no_further(lighting):
+    # Placement counts for a pass over the texels; the plan must count it too, or the
+    # progress of indirect and full light ran past 100 % (to 125 % at 3 bounces).
+    from gibake.core.bake import BakeResult, bake_steps
+
+    geometry, lights = box_on_floor()
+    settings = BakeSettings(lighting=lighting, method="ic", resolution=32, margin=0, record_rays=64, bounces=3,
+                            samples=8)
+    fractions = [f for f, _ in bake_steps(geometry, [0, 1], settings, BakeResult(), scene_lights=lights)]
+    assert all(a <= b + 1e-12 for a, b in zip(fractions, fractions[1:]))
+    assert 0.99 <= max(fractions) <= 1.0 + 1e-9, max(fractions)

@@ -176,7 +176,7 @@ class IrradianceCacheMethod(Estimator):
 
         s = job.settings
         passes = 1 + int(s.bounces)
-        job.plan(passes)
+        job.plan(passes + 1)  # and placement, which counts for one pass over the texels
         # Full light: what a texel's cosine rays find of the world, emitters and area
         # lights is left to the records' strata, which trace such rays anyway, and is
         # interpolated with the indirect light; the direct pass keeps its light samples
