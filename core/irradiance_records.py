@@ -188,6 +188,8 @@ def _strata_sums(radiance, local, distances, ring, sector, u, v, rotational, tra
                             rotation, translation)
 
 
+# _strata_sums' loop again, as a function of its own: one Python function compiled both
+# parallel and nogil would share a cache entry under Numba's `cache=True`.
 @njit(nogil=True, cache=True)
 def _strata_sums_here(radiance, local, distances, ring, sector, u, v, rotational, translational, irradiance, rotation,
                       translation):
