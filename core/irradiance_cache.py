@@ -30,6 +30,7 @@ radii's clamping stay here: they are cheap.
 
 import math
 import time
+from concurrent.futures import Future
 from dataclasses import dataclass
 
 import numpy as np
@@ -866,14 +867,23 @@ def place_overlapped(caches, **placement):
     covered = np.zeros(len(caches))
     pending = {}
 
+    placing = set(range(len(caches)))
+
     def start(index, summaries):
         try:
             chunks, shading, fraction = rounds[index].send(summaries)
         except StopIteration:
             covered[index] = 1.0
+            placing.discard(index)
             return
         covered[index] = fraction
         cache = caches[index]
+        if len(chunks) == 1 and placing == {index}:
+            # Nothing else to overlap with: the lone chunk traces on the whole pool.
+            done = Future()
+            done.set_result(cache._placed_chunk(chunks[0], shading, hit_light, parallel=True))
+            pending[index] = (shading, [done])
+            return
         pending[index] = (shading, [cache.pool.submit(cache._placed_chunk, chunk, shading, hit_light)
                                     for chunk in chunks])
 
