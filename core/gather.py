@@ -100,6 +100,21 @@ def _bilinear_texel(triangle_uvs, t, a, b, res):
     return x0, y0, x - x0, y - y0
 
 
+@njit(nogil=True, cache=True, inline="always")
+def _bilinear_rgb(image, t00, fx, fy, row):
+    """The bilinear blend (r, g, b) of `image`'s texels t00, t00 + 1, t00 + row and
+    t00 + row + 1 (row: the lightmap's width) with _bilinear_texel's fractions; a
+    fraction is 0 at a lightmap's last column or row, and the texel beyond it is then not
+    read (it would be the next row's, or the next lightmap's)."""
+    t01 = t00 + 1 if fx > 0.0 else t00
+    t10 = t00 + row if fy > 0.0 else t00
+    t11 = t10 + (t01 - t00)
+    w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
+    return (w00 * image[t00, 0] + w01 * image[t01, 0] + w10 * image[t10, 0] + w11 * image[t11, 0],
+            w00 * image[t00, 1] + w01 * image[t01, 1] + w10 * image[t10, 1] + w11 * image[t11, 1],
+            w00 * image[t00, 2] + w01 * image[t01, 2] + w10 * image[t10, 2] + w11 * image[t11, 2])
+
+
 @njit(nogil=True, cache=True)
 def _lookup_hits(triangle, u, v, distance, directions, rows, triangle_target, triangle_uvs, texel_size,
                  geometric_normals, resolutions, image_offsets, near_texels, image, albedo, hit_albedo, check, add,
@@ -118,9 +133,10 @@ def _lookup_hits(triangle, u, v, distance, directions, rows, triangle_target, tr
     (textured scenes; else (0, 3)); rows (m,) int64, out (·, 3) float64.
     Returns (m,) bool: looked up.
 
-    One kernel, written out without helper functions: in Numba every array view a call
-    takes (directions[i], albedo[t]) costs reference counting, which costs more than the
-    arithmetic of a hit (docs/design_notes.md, Final gathering).
+    One kernel whose helpers are inlined and take whole arrays with indices, never views:
+    in Numba every array view a call takes (directions[i], albedo[t]) costs reference
+    counting, which costs more than the arithmetic of a hit (docs/design_notes.md, Final
+    gathering).
     """
     m = triangle.shape[0]
     per_hit = hit_albedo.shape[0] == m
@@ -142,21 +158,19 @@ def _lookup_hits(triangle, u, v, distance, directions, rows, triangle_target, tr
             continue
         res = resolutions[number]
         x0, y0, fx, fy = _bilinear_texel(triangle_uvs, t, np.float64(u[i]), np.float64(v[i]), res)
-        x1, y1 = min(x0 + 1, res - 1), min(y0 + 1, res - 1)
-        base = image_offsets[number]
-        t00, t01 = base + y0 * res + x0, base + y0 * res + x1
-        t10, t11 = base + y1 * res + x0, base + y1 * res + x1
-        w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
+        blend = _bilinear_rgb(image, image_offsets[number] + y0 * res + x0, fx, fy, res)
         r = rows[i]
         for k in range(3):
             rho = hit_albedo[i, k] if per_hit else albedo[t, k]
-            out[r, k] += rho * (w00 * image[t00, k] + w01 * image[t01, k] + w10 * image[t10, k]
-                                + w11 * image[t11, k])
+            out[r, k] += rho * blend[k]
     return looked
 
 
 _NO_ROWS = np.zeros(0, np.int64)
 _NO_LIGHT = np.zeros((0, 3))
+# outgoing_prepared's rows when none are given: int32 as the cache's, so that its
+# kernels compile once for both.
+_OWN_ROWS = np.zeros(0, np.int32)
 
 
 @njit(nogil=True, cache=True)
@@ -181,24 +195,17 @@ def _prepared_lookups(looked_up, triangle, texel, fraction, looked_albedo, rows,
     """out[rows[looked_up[i]]] += ρ · the bilinear lookup of `image` at prepared hits
     (PreparedHits' looked_up, triangle, texel, fraction, looked_albedo; ρ per hit where
     looked_albedo is (a, 3), else albedo (T, 3) per triangle); rows (count,) int32, or
-    empty: out's rows are the hits'.  out (·, 3) float32 or float64.  A fraction is 0
-    at a lightmap's last column or row (_bilinear_texel), and the texel beyond it is
-    then not read."""
+    empty: out's rows are the hits'.  out (·, 3) float32 or float64."""
     per_hit = looked_albedo.shape[0] == looked_up.shape[0]
     through = rows.shape[0] > 0
     for i in range(looked_up.shape[0]):
         t = triangle[i]
-        t00 = texel[i]
-        fx, fy = np.float64(fraction[i, 0]), np.float64(fraction[i, 1])
-        t01 = t00 + 1 if fx > 0.0 else t00
-        t10 = t00 + resolutions[triangle_target[t]] if fy > 0.0 else t00
-        t11 = t10 + (t01 - t00)
-        w00, w01, w10, w11 = (1 - fx) * (1 - fy), fx * (1 - fy), (1 - fx) * fy, fx * fy
+        blend = _bilinear_rgb(image, texel[i], np.float64(fraction[i, 0]), np.float64(fraction[i, 1]),
+                              resolutions[triangle_target[t]])
         r = rows[looked_up[i]] if through else looked_up[i]
         for k in range(3):
             rho = looked_albedo[i, k] if per_hit else albedo[t, k]
-            out[r, k] += rho * (w00 * image[t00, k] + w01 * image[t01, k] + w10 * image[t10, k]
-                                + w11 * image[t11, k])
+            out[r, k] += rho * blend[k]
 
 
 @njit(nogil=True, cache=True)
@@ -419,7 +426,7 @@ class HitLight:
         the cache's strata, written in place) and out returned."""
         if out is None:
             out, rows = np.zeros((hits.count, 3)), None
-        rows = _NO_ROWS if rows is None else rows
+        rows = _OWN_ROWS if rows is None else rows
         if len(hits.evaluated):
             onward_rows, onward = _NO_ROWS, _NO_LIGHT
             if level >= 1 and hits.onward is not None and hits.onward.count:
