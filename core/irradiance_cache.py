@@ -71,12 +71,17 @@ UNBOUNDED = np.float32(1e30)
 # the geometry, which is what the light follows.
 AUTO_MAX_RADIUS_FRACTION = 0.1
 MIN_MAX_RADIUS_FACTOR = 10.0
-# The automatic R_min: never below this fraction of the object's bounding-box diagonal
-# (nor below min_radius_texels footprints).  R_min in texels alone lets the records crowd
-# every edge and contact ever more densely as the resolution grows, although the light
-# there does not change faster; the best R_min at each resolution tried was about this
-# fraction of the room's size (docs/design_notes.md, Irradiance cache).
-AUTO_MIN_RADIUS_FRACTION = 0.015
+# The automatic R_min: never below this fraction of the square root of the area the
+# object's lightmap covers (covered_area; nor below min_radius_texels footprints).  R_min
+# in texels alone lets the records crowd every edge and contact ever more densely as the
+# resolution grows, although the light there does not change faster.  The area, not the
+# bounding box, sets the floor: a fraction of the diagonal large enough to spare a room's
+# records blurred the light of a small curved object (Suzanne), and the diagonal of a
+# long, thin object says nothing of the detail across it.  With the area, the records
+# held at the floor number at most about area / R_min² (times a factor set by κ), the
+# same on every object whatever its size or shape (docs/design_notes.md, Irradiance
+# cache).
+AUTO_MIN_RADIUS_FRACTION = 0.01
 # The weight's distance term divides by this × the validity radius (published choices
 # range from 0.5 to 2: docs/algorithms.md, Irradiance caching).  With harmonic-mean radii,
 # 1 gave the lowest error of the scales and radius rules compared, and with it κ = 4 (a
@@ -108,10 +113,10 @@ LOOKUPS = {"grid": IrradianceGrid, "octree": IrradianceOctree}
 class CacheSettings:
     """rays_per_record: M·N strata per record; kappa: the weight's κ (larger: smaller
     records, more of them); min_radius_texels: R_min in texel footprints;
-    min_radius_fraction: R_min's floor as a fraction of the object's size (see
-    AUTO_MIN_RADIUS_FRACTION; 0: texels only); max_radius_texels: R_max in texel
-    footprints, 0 for automatic (see AUTO_MAX_RADIUS_FRACTION); gradients: first-order
-    interpolation; lookup: a LOOKUPS key."""
+    min_radius_fraction: R_min's floor as a fraction of √(the area the object's lightmap
+    covers) (see AUTO_MIN_RADIUS_FRACTION; 0: texels only); max_radius_texels: R_max in
+    texel footprints, 0 for automatic (see AUTO_MAX_RADIUS_FRACTION); gradients:
+    first-order interpolation; lookup: a LOOKUPS key."""
 
     rays_per_record: int = 512
     kappa: float = 4.0
@@ -216,6 +221,18 @@ class _StrataBatch:
     gradient_distances: np.ndarray = None
 
 
+def covered_area(surface) -> float:
+    """World area (float) of the triangles that hold a texel of the surface: the area the
+    lightmap covers, what R_min's floor is measured against (the texel footprints' sum
+    where the surface keeps no triangle corners)."""
+    if surface.corners is None or not len(surface.positions):
+        return float(np.sum(texel_footprints(surface) ** 2))
+    _, first = np.unique(surface.scene_triangle, return_index=True)
+    corners = surface.corners[first].astype(np.float64)
+    return float(0.5 * np.linalg.norm(np.cross(corners[:, 1] - corners[:, 0], corners[:, 2] - corners[:, 0]),
+                                      axis=1).sum())
+
+
 def texel_footprints(surface):
     """World edge length of each texel: (k,) float64 sqrt(|∂p/∂x × ∂p/∂y|)."""
     if surface.position_dx is None:
@@ -297,7 +314,7 @@ class TexelIrradianceCache:
         low, high = (surface.positions.min(axis=0), surface.positions.max(axis=0)) if count else (0.0, 0.0)
         diagonal = float(np.linalg.norm(np.asarray(high, np.float64) - low))
         self.min_radii = np.maximum(settings.min_radius_texels * self.footprints,
-                                    settings.min_radius_fraction * diagonal)
+                                    settings.min_radius_fraction * math.sqrt(covered_area(surface)))
         if settings.max_radius_texels > 0:
             self.max_radii = np.maximum(settings.max_radius_texels * self.footprints, self.min_radii)
         else:

@@ -200,16 +200,49 @@ def test_doubling_the_resolution_does_not_double_the_records_of_a_flat_floor():
     assert counts[1] < 2.0 * counts[0], counts
 
 
-def test_records_at_edges_and_contacts_stop_crowding_as_the_resolution_grows():
+def test_the_floor_is_measured_on_the_area_the_lightmap_covers():
+    # R_min's floor is a fraction of √(covered area): the triangles that hold texels,
+    # exactly, and the texel footprints' sum where a surface keeps no corners.
+    import dataclasses
+
+    from gibake.core.geometry import build_scene_geometry
+    from gibake.core.irradiance_cache import covered_area
+    from gibake.core.texels import rasterize_texels, texel_surface
+
+    def area(uv_corners):
+        strip = quad("Strip", [(-2, -0.5, 0), (2, -0.5, 0), (2, 0.5, 0), (-2, 0.5, 0)], uv_corners=uv_corners,
+                     is_target=True)
+        geometry = build_scene_geometry([strip])
+        texels = rasterize_texels(np.asarray(strip.corner_uvs)[geometry.kept_local_triangles[0]], 32, 32)
+        surface = texel_surface(texels, geometry, geometry.instance_triangle_ranges[0][0])
+        return covered_area(surface), covered_area(dataclasses.replace(surface, corners=None))
+
+    exact, footprints = area([(0, 0), (1, 0), (1, 1), (0, 1)])
+    assert exact == pytest.approx(4.0, rel=1e-6)
+    assert footprints == pytest.approx(4.0, rel=0.01)
+    # One triangle's UVs collapsed onto the other's diagonal: it holds no texel, so only
+    # the other triangle's area counts.
+    exact, _ = area([(0, 0), (1, 0), (1, 1), (0.5, 0.5)])
+    assert exact == pytest.approx(2.0, rel=1e-6)
+
+
+def test_the_size_floor_keeps_records_from_crowding_edges_and_contacts_at_high_resolution(monkeypatch):
     # R_min is at least a fraction of the object's size for irradiance
-    # (core.irradiance_cache.AUTO_MIN_RADIUS_FRACTION), so past the resolution where that
-    # floor binds, the records along the box's edges and its contact with the floor do not
-    # multiply with the texels.  Measured records 128² → 256², 128 rays: 2250 → 3168
-    # (×1.41); with R_min in texels only, 2409 → 5665 (×2.35).
+    # (core.irradiance_cache.AUTO_MIN_RADIUS_FRACTION).  With R_min in texels alone the
+    # records along the box's edges and its contact with the floor multiply with the
+    # texels although the light there does not change faster; at 512² the floor binds
+    # there.  Measured records at 512², 128 rays: 5784 with the floor, 9451 without
+    # (256²: 3877 and 5665).
+    import gibake.core.irradiance_cache as cache_module
+
     geometry, lights = box_on_floor()
-    counts = [bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=res, record_rays=128,
-                          bounces=1)[1].statistics["ic"]["records"] for res in (128, 256)]
-    assert counts[1] < 1.6 * counts[0], counts
+    counts = []
+    for fraction in (cache_module.AUTO_MIN_RADIUS_FRACTION, 0.0):
+        monkeypatch.setattr(cache_module, "AUTO_MIN_RADIUS_FRACTION", fraction)
+        _, result = bake_pixels(geometry, lights, lighting="indirect", method="ic", resolution=512, record_rays=128,
+                                bounces=1)
+        counts.append(result.statistics["ic"]["records"])
+    assert counts[0] < 0.75 * counts[1], counts
 
 
 def test_cached_ao_is_one_under_an_open_sky_and_close_to_brute_force():

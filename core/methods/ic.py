@@ -30,11 +30,11 @@ SETTINGS = (
     _setting("kappa", "float", 4.0, "κ of the record weight: larger means smaller records, more of them",
              minimum=0.0, exclusive_minimum=True, maximum=100.0, soft_max=8.0, metavar="K",
              lightings=("ao", "indirect", "full")),
-    _setting("min_radius", "float", 1.5, "smallest record radius (for indirect light never below 1.5 % of the "
-             "object's size)", minimum=0.0, exclusive_minimum=True, soft_max=16.0, unit="texels", metavar="R",
+    _setting("min_radius", "float", 1.5, "smallest record radius (for indirect light never below 1 % of the "
+             "square root of the object's area)", minimum=0.0, exclusive_minimum=True, soft_max=16.0, unit="texels", metavar="R",
              label="Radius Min", lightings=("ao", "indirect", "full")),
     _setting("max_radius", "float", 0.0, "largest record radius", minimum=0.0, soft_max=256.0, unit="texels",
-             metavar="R", label="Radius Max", zero="automatic: 10 % of the object's size, at least 10 × min radius",
+             metavar="R", label="Radius Max", zero="automatic: 10 % of the object's diagonal, at least 10 × min radius",
              lightings=("ao", "indirect", "full")),
     _setting("gradients", "bool", True, "first-order interpolation with rotational and translational gradients",
              lightings=("ao", "indirect", "full")),
